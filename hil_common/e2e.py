@@ -1,0 +1,125 @@
+"""AUTOSAR E2E profile 1 protection and checking, written once for every node.
+
+Layout (profile 1, data ID mode BOTH): byte 0 holds the CRC-8 (SAE J1850) computed over the
+16-bit data ID and bytes 1..n-1; the low nibble of byte 1 holds the alive counter 0..14.
+The CRC itself comes from the ``autosar-e2e`` package (C implementation of the AUTOSAR
+library). The data ID of each protected message is the DBC attribute ``E2EDataID``.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+from cantools.database.can import Message
+from e2e.p01 import e2e_p01_check, e2e_p01_protect
+
+from hil_common.contract import attribute
+from hil_common.errors import E2EError
+
+COUNTER_MODULO = 15  # profile 1 counters run 0..14; 15 is invalid
+
+
+class E2EStatus(enum.Enum):
+    """Outcome of checking one received frame."""
+
+    OK = "ok"
+    CRC_ERROR = "crc_error"  #: data rejected
+    REPEATED = "repeated"  #: same counter as the previous frame; data rejected as stale
+    JUMP = "jump"  #: counter skipped values (frames lost); data accepted, loss counted
+
+
+@dataclass(frozen=True)
+class E2EConfig:
+    """Which messages are protected, from the DBC attributes ``E2EProfile`` and ``E2EDataID``."""
+
+    profile: str
+    data_id: int
+    crc_signal: str  #: the signal at bits 0..7 (profile 1 layout)
+    counter_signal: str  #: the signal at bits 8..11 (profile 1 layout)
+
+    @classmethod
+    def of(cls, message: Message) -> "E2EConfig | None":
+        """The message's E2E configuration, or None for an unprotected message."""
+        profile = attribute(message, "E2EProfile", "")
+        if not profile:
+            return None
+        if profile != "P01":
+            raise E2EError(f'message "{message.name}": E2E profile {profile!r} is not supported, expected "P01"')
+        by_place = {(s.start, s.length): s.name for s in message.signals}
+        try:
+            crc, counter = by_place[(0, 8)], by_place[(8, 4)]
+        except KeyError:
+            raise E2EError(
+                f'message "{message.name}": profile 1 needs an 8-bit CRC signal at bit 0 '
+                "and a 4-bit counter signal at bit 8"
+            ) from None
+        return cls(profile, int(attribute(message, "E2EDataID")), crc, counter)
+
+
+class E2EProtector:
+    """Sender side: stamps counter and CRC into an encoded payload."""
+
+    def __init__(self, config: E2EConfig):
+        self.config = config
+        self.counter = COUNTER_MODULO - 1  # first frame carries counter 0
+
+    def next_counter(self) -> int:
+        """Advance and return the counter for the next frame."""
+        self.counter = (self.counter + 1) % COUNTER_MODULO
+        return self.counter
+
+    def protect(self, payload: bytes | bytearray) -> bytearray:
+        """Write the CRC over ``payload`` (whose counter nibble is already set); returns a copy."""
+        data = bytearray(payload)
+        e2e_p01_protect(data, self.config.data_id, length=len(data), increment_counter=False)
+        return data
+
+
+@dataclass
+class E2ECounters:
+    """Receiver-side error counts, kept separately as the contract asks."""
+
+    ok: int = 0
+    crc_errors: int = 0
+    repeated: int = 0
+    jumps: int = 0
+    lost_frames: int = 0
+
+    @property
+    def errors(self) -> int:
+        """All detected E2E errors (CRC, repeated counter, counter jump)."""
+        return self.crc_errors + self.repeated + self.jumps
+
+
+@dataclass
+class E2EChecker:
+    """Receiver side: verifies CRC and counter sequence of each frame."""
+
+    config: E2EConfig
+    counters: E2ECounters = field(default_factory=E2ECounters)
+    last_counter: int | None = None
+
+    def check(self, data: bytes | bytearray) -> E2EStatus:
+        """Check one frame and update the counts."""
+        if not e2e_p01_check(bytearray(data), self.config.data_id, length=len(data)):
+            self.counters.crc_errors += 1
+            return E2EStatus.CRC_ERROR
+        counter = data[1] & 0x0F
+        if counter >= COUNTER_MODULO:
+            self.counters.crc_errors += 1
+            return E2EStatus.CRC_ERROR
+        previous, self.last_counter = self.last_counter, counter
+        if previous is None:
+            self.counters.ok += 1
+            return E2EStatus.OK
+        delta = (counter - previous) % COUNTER_MODULO
+        if delta == 0:
+            self.counters.repeated += 1
+            return E2EStatus.REPEATED
+        if delta > 1:
+            self.counters.jumps += 1
+            self.counters.lost_frames += delta - 1
+            return E2EStatus.JUMP
+        self.counters.ok += 1
+        return E2EStatus.OK

@@ -1,0 +1,208 @@
+"""The node abstraction: periodic transmission by cycle time, receive dispatch by message,
+per-message monitors.
+
+A node never reads a clock: its runner (:mod:`hil_common.clock`) calls :meth:`NodeABC.step`
+with the node's time in integer nanoseconds and :meth:`NodeABC.handle_frame` for every
+received frame, so the same node runs in realtime and in lockstep.
+"""
+
+from __future__ import annotations
+
+import abc
+import logging
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Callable, ClassVar
+
+import can
+
+from hil_common.codec import Codec, MessageCodec
+from hil_common.contract import messages_received_by, messages_sent_by
+from hil_common.e2e import E2EChecker, E2EConfig, E2EProtector, E2EStatus
+from hil_common.errors import ConfigError
+from hil_common.monitor import DEFAULT_TIMEOUT_FACTOR, MessageMonitor
+
+log = logging.getLogger(__name__)
+
+
+class Phase:
+    """Lockstep phases, as the DBC's LOCKSTEP_SYNC.Phase value table numbers them."""
+
+    SENSE = 0  #: plants advance to the tick's time and publish measurements
+    ACT = 1  #: controllers compute and publish commands
+    STOP = 2  #: the run is over
+
+
+@dataclass
+class TxEntry:
+    """One message this node sends."""
+
+    codec: MessageCodec
+    period_ns: int | None  #: None: sent on event only
+    e2e: E2EProtector | None
+    next_due_ns: int = 0
+    sent: int = 0
+
+
+@dataclass
+class RxStats:
+    """Frames a node could not use, counted and reported instead of raised."""
+
+    unknown_ids: Counter = field(default_factory=Counter)
+    wrong_length: Counter = field(default_factory=Counter)
+    decode_errors: Counter = field(default_factory=Counter)
+    e2e_rejected: Counter = field(default_factory=Counter)
+
+
+def _ns(seconds: float | None) -> int | None:
+    return None if seconds is None else int(round(seconds * 1e9))
+
+
+class NodeABC(abc.ABC):
+    """A node of the contract (its ``NAME`` is a DBC node name).
+
+    Subclasses implement :meth:`_tick` (work for one tick), :meth:`_compose` (the signals of a
+    periodic message when it is due) and :meth:`_on_message` (a received, checked frame).
+    """
+
+    NAME: ClassVar[str]
+    PHASE: ClassVar[int] = Phase.SENSE  #: lockstep phase in which this node acts
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        *,
+        codec: Codec | None = None,
+        tx_periods: dict[str, float | None] | None = None,
+        rx_periods: dict[str, float | None] | None = None,
+        timeout_factor: float = DEFAULT_TIMEOUT_FACTOR,
+    ):
+        self.bus = bus
+        self.codec = codec or Codec()
+        self.rx_stats = RxStats()
+        self.tx_listeners: list[Callable[[can.Message, int], None]] = []
+        self.tx = self._build_tx(tx_periods or {})
+        self.monitors = self._build_monitors(rx_periods or {}, timeout_factor)
+
+    # -- construction -------------------------------------------------------------------
+    def _build_tx(self, periods: dict[str, float | None]) -> dict[str, TxEntry]:
+        own = {m.name: m for m in messages_sent_by(self.NAME, self.codec.db)}
+        _reject_unknown("tx_periods", periods, own)
+        entries = {}
+        for name, m in own.items():
+            period = periods.get(name, m.cycle_time / 1000.0 if m.cycle_time else None)
+            e2e = E2EConfig.of(m)
+            entries[name] = TxEntry(self.codec[name], _ns(period), E2EProtector(e2e) if e2e else None)
+        return entries
+
+    def _build_monitors(self, periods: dict[str, float | None], factor: float) -> dict[str, MessageMonitor]:
+        heard = {m.name: m for m in messages_received_by(self.NAME, self.codec.db)}
+        _reject_unknown("rx_periods", periods, heard)
+        monitors = {}
+        for name, m in heard.items():
+            period = periods.get(name, m.cycle_time / 1000.0 if m.cycle_time else None)
+            e2e = E2EConfig.of(m)
+            monitors[name] = MessageMonitor(name, _ns(period), factor, E2EChecker(e2e) if e2e else None)
+        return monitors
+
+    @classmethod
+    def rx_ids(cls, codec: Codec | None = None) -> list[int]:
+        """Frame ids this node consumes (for kernel filters), the lockstep sync included."""
+        codec = codec or Codec()
+        ids = {m.frame_id for m in messages_received_by(cls.NAME, codec.db)}
+        return sorted(ids)
+
+    # -- runtime ------------------------------------------------------------------------
+    def start(self, now_ns: int) -> None:
+        """Arm the timeout monitors of periodic messages at the node's start time."""
+        for monitor in self.monitors.values():
+            monitor.arm(now_ns)
+        for entry in self.tx.values():
+            entry.next_due_ns = now_ns
+
+    def handle_frame(self, msg: can.Message, arrival_ns: int, frame_ts_ns: int) -> None:
+        """Decode, check and dispatch one received frame; bad frames are counted, not raised."""
+        mc = self.codec.by_id.get(msg.arbitration_id)
+        if mc is None or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
+            self.rx_stats.unknown_ids[hex(msg.arbitration_id)] += 1
+            return
+        monitor = self.monitors.get(mc.name)
+        if monitor is None:
+            return  # a contract message this node does not consume (e.g. another node's ack)
+        if len(msg.data) != mc.length:
+            self.rx_stats.wrong_length[mc.name] += 1
+            return
+        data = bytes(msg.data)
+        status = monitor.observe(arrival_ns, frame_ts_ns, data)
+        if status in (E2EStatus.CRC_ERROR, E2EStatus.REPEATED):
+            self.rx_stats.e2e_rejected[mc.name] += 1
+            self._on_e2e_error(mc.name, status, arrival_ns)
+            return
+        self._on_message(mc.name, mc.decode(data), arrival_ns)
+
+    def step(self, now_ns: int) -> None:
+        """One tick: timeouts, the node's own work, then every periodic message that is due."""
+        for name, monitor in self.monitors.items():
+            if monitor.update(now_ns):
+                self._on_timeout(name, now_ns)
+        self._tick(now_ns)
+        for name, entry in self.tx.items():
+            if entry.period_ns is None or now_ns < entry.next_due_ns:
+                continue
+            while entry.next_due_ns <= now_ns:  # absolute schedule; missed slots are not burst
+                entry.next_due_ns += entry.period_ns
+            signals = self._compose(name, now_ns)
+            if signals is not None:
+                self.send(name, signals, now_ns)
+
+    def send(self, name: str, signals: dict[str, float], now_ns: int) -> can.Message:
+        """Encode (with counter and CRC for protected messages) and send one frame."""
+        entry = self.tx.get(name)
+        if entry is None:
+            raise ConfigError(f"node {self.NAME} does not send message {name!r}")
+        if entry.e2e is not None:
+            cfg = entry.e2e.config
+            signals = {**signals, cfg.counter_signal: entry.e2e.next_counter(), cfg.crc_signal: 0}
+            data = entry.e2e.protect(entry.codec.encode(signals))
+        else:
+            data = entry.codec.encode(signals)
+        data = self._mangle(name, data)
+        msg = can.Message(arbitration_id=entry.codec.frame_id, data=data, is_extended_id=False)
+        self.bus.send(msg)
+        entry.sent += 1
+        for listener in self.tx_listeners:
+            listener(msg, now_ns)
+        return msg
+
+    def monitor_snapshots(self) -> dict:
+        """Figures of every receive monitor, for the bench and its dashboard."""
+        return {name: m.snapshot() for name, m in self.monitors.items()}
+
+    # -- hooks --------------------------------------------------------------------------
+    @abc.abstractmethod
+    def _tick(self, now_ns: int) -> None:
+        """The node's work for the tick ending at ``now_ns``."""
+
+    @abc.abstractmethod
+    def _compose(self, name: str, now_ns: int) -> dict[str, float] | None:
+        """Signals of periodic message ``name`` now due; None skips this slot."""
+
+    @abc.abstractmethod
+    def _on_message(self, name: str, signals: dict[str, float], now_ns: int) -> None:
+        """A received frame that passed its checks."""
+
+    def _on_timeout(self, name: str, now_ns: int) -> None:
+        log.warning("%s: %s timed out at t=%.6f s", self.NAME, name, now_ns * 1e-9)
+
+    def _on_e2e_error(self, name: str, status: E2EStatus, now_ns: int) -> None:
+        log.warning("%s: %s E2E %s at t=%.6f s", self.NAME, name, status.value, now_ns * 1e-9)
+
+    def _mangle(self, name: str, data: bytes | bytearray) -> bytes | bytearray:
+        """Last look at an outgoing payload (fault injection overrides this)."""
+        return data
+
+
+def _reject_unknown(option: str, given: dict, known: dict) -> None:
+    unknown = sorted(set(given) - set(known))
+    if unknown:
+        raise ConfigError(f"{option}: {unknown} are not messages of this node; expected some of {sorted(known)}")

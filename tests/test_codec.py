@@ -1,0 +1,94 @@
+"""The generated fast path is bit-exact with cantools; bad values and frames are named errors."""
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hil_common.codec import Codec
+from hil_common.errors import DecodeError, EncodeError
+
+CODEC = Codec()
+FAST = [mc for mc in CODEC.by_name.values() if mc.has_fast_path]
+
+
+def _raw_values(mc):
+    """A strategy of in-range physical values built from raw integers (what cantools can hold)."""
+    fields = {}
+    for s in mc.message.signals:
+        lo_raw = round((s.minimum - s.offset) / s.scale)
+        hi_raw = round((s.maximum - s.offset) / s.scale)
+        lo_raw, hi_raw = sorted((lo_raw, hi_raw))
+        fields[s.name] = st.integers(lo_raw, hi_raw).map(lambda r, s=s: r * s.scale + s.offset).filter(
+            lambda v, s=s: s.minimum <= v <= s.maximum
+        )
+    return st.fixed_dictionaries(fields)
+
+
+def test_hot_messages_use_the_generated_fast_path():
+    for name in ("SENSOR_FRAME", "VALVE_COMMAND", "ECU_STATUS", "PLANT_TRUTH_1", "PLANT_TRUTH_2", "LOCKSTEP_SYNC"):
+        assert CODEC[name].has_fast_path, name
+    assert not CODEC["PLANT_FAULT"].has_fast_path  # float signal: cantools path
+
+
+@pytest.mark.parametrize("mc", FAST, ids=[mc.name for mc in FAST])
+def test_fast_path_is_bit_exact_with_cantools(mc):
+    @settings(max_examples=200, deadline=None)
+    @given(_raw_values(mc))
+    def check(values):
+        fast = mc.encode(values)
+        assert fast == mc.encode_cantools(values)
+        assert mc.decode(fast) == mc.decode_cantools(fast)
+
+    check()
+
+
+@pytest.mark.parametrize("mc", FAST, ids=[mc.name for mc in FAST])
+def test_fast_decode_matches_cantools_on_arbitrary_bytes(mc):
+    @settings(max_examples=200, deadline=None)
+    @given(st.binary(min_size=mc.length, max_size=mc.length))
+    def check(data):
+        assert mc.decode(data) == mc.decode_cantools(data)
+
+    check()
+
+
+def test_physical_round_trip_within_half_a_step():
+    mc = CODEC["SENSOR_FRAME"]
+    values = {"SensorCrc": 0, "SensorCounter": 3, "ClutchPosition": 4.2345e-3, "ChamberPressure": 2.5e6,
+              "SupplyPressure": 5e6, "ValveCurrent": 1.2345}
+    out = mc.decode(mc.encode(values))
+    for name, value in values.items():
+        step = mc.message.get_signal_by_name(name).scale
+        assert abs(out[name] - value) <= step / 2 + 1e-12
+
+
+@pytest.mark.parametrize("path", ["encode", "encode_cantools"])
+def test_out_of_range_value_names_signal_value_and_range(path):
+    mc = CODEC["SENSOR_FRAME"]
+    values = {"SensorCrc": 0, "SensorCounter": 0, "ClutchPosition": 0.02, "ChamberPressure": 0.0,
+              "SupplyPressure": 5e6, "ValveCurrent": 1.0}
+    with pytest.raises(EncodeError) as err:
+        getattr(mc, path)(values)
+    text = str(err.value)
+    assert "ClutchPosition" in text and "0.02" in text and "SENSOR_FRAME" in text
+    if path == "encode":
+        assert "0.015383" in text and "-0.001" in text
+
+
+def test_missing_signal_and_unknown_message_are_named():
+    with pytest.raises(EncodeError, match="ValveCurrent"):
+        CODEC["SENSOR_FRAME"].encode({"SensorCrc": 0, "SensorCounter": 0, "ClutchPosition": 0.0,
+                                      "ChamberPressure": 0.0, "SupplyPressure": 0.0})
+    with pytest.raises(EncodeError, match="NO_SUCH"):
+        CODEC["NO_SUCH"]
+
+
+def test_wrong_length_is_a_decode_error():
+    with pytest.raises(DecodeError, match="expected 8"):
+        CODEC["SENSOR_FRAME"].decode(b"\x00" * 5)
+
+
+def test_choice_lookup():
+    assert CODEC.choice_value("ECU_STATUS", "EcuState", "FAULT") == 5
+    with pytest.raises(EncodeError, match="BROKEN"):
+        CODEC.choice_value("ECU_STATUS", "EcuState", "BROKEN")
