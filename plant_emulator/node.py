@@ -1,0 +1,215 @@
+"""The plant emulator as the PLANT node of the DBC.
+
+Every step the plant advances to the node's time on its own grid (holding the last valid
+valve command, ZOH), then the periodic frames that are due are sent: SENSOR_FRAME (E2E
+protected) every sensor period, PLANT_TRUTH_1/2 every truth period, PLANT_STATUS every 10 ms.
+The very same :meth:`Plant.advance` is what offline runs call, so the two cannot disagree.
+
+When VALVE_COMMAND times out (or DriverEnable is OFF) the valve driver is treated as off
+(zero drive voltage; the coil current decays), as real hardware would behave, and the
+event is reported in PLANT_STATUS and the log.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import can
+
+from hil_common.codec import Codec
+from hil_common.contract import PLANT
+from hil_common.e2e import E2EStatus
+from hil_common.errors import ConfigError
+from hil_common.node import NodeABC, Phase
+from plant_emulator.config import PlantConfig
+from plant_emulator.plant import Mode, Plant, PlantSample
+from plant_emulator.sensors import Measured, SensorConfig
+
+log = logging.getLogger(__name__)
+
+PIPELINE_BY_CHOICE = {0: "short-rigid", 1: "long-rigid", 2: "short-flexible", 3: "long-flexible"}
+DRIVER_OFF_BY_COMMAND, DRIVER_ON, DRIVER_OFF_TIMEOUT = 0, 1, 2
+HYSTERESIS_CHOICE = {Mode.STICK: 0, Mode.SLIP_FORWARD: 1, Mode.SLIP_BACKWARD: 2}
+FAULT_NONE, SENSOR_SILENCE, SENSOR_CRC_CORRUPT, SENSOR_COUNTER_FREEZE = 0, 1, 2, 3
+POSITION_OFFSET, SUPPLY_PRESSURE, COMMAND_IGNORED = 4, 5, 6
+DEFAULT_COMMAND_TIMEOUT_FACTOR = 10.0
+
+
+class PlantNode(NodeABC):
+    """PLANT: consumes VALVE_COMMAND, PLANT_CONFIG, PLANT_FAULT; sends sensors, truth, status.
+
+    Args:
+        bus: the node's bus handle.
+        config: plant parameters.
+        sensor_period_s: SENSOR_FRAME period (default: the DBC's cycle time).
+        truth_period_s: PLANT_TRUTH_1/2 period (default: the DBC's cycle time).
+        command_period_s: expected VALVE_COMMAND period (the ECU's Ts) for its timeout.
+        grid_s: the plant's advance grid; every node time is floored to it (default: the
+            greatest common divisor of the periods above).
+        sensors: sensor models (noise, lag, quantisation).
+    """
+
+    NAME = PLANT
+    PHASE = Phase.SENSE
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        config: PlantConfig,
+        *,
+        sensor_period_s: float | None = None,
+        truth_period_s: float | None = None,
+        command_period_s: float | None = None,
+        grid_s: float | None = None,
+        sensors: SensorConfig | None = None,
+        command_timeout_factor: float = DEFAULT_COMMAND_TIMEOUT_FACTOR,
+        codec: Codec | None = None,
+    ):
+        codec = codec or Codec()
+        sensor_period_s = sensor_period_s or codec["SENSOR_FRAME"].message.cycle_time / 1000.0
+        truth_period_s = truth_period_s or codec["PLANT_TRUTH_1"].message.cycle_time / 1000.0
+        tx = {"SENSOR_FRAME": sensor_period_s, "PLANT_TRUTH_1": truth_period_s, "PLANT_TRUTH_2": truth_period_s}
+        rx = {"VALVE_COMMAND": command_period_s} if command_period_s else {}
+        super().__init__(bus, codec=codec, tx_periods=tx, rx_periods=rx, timeout_factor=command_timeout_factor)
+        self.sensor_period_s, self.truth_period_s = sensor_period_s, truth_period_s
+        self.grid_ns = _grid_ns(grid_s, [sensor_period_s, truth_period_s])
+        self.sensor_config = sensors
+        self._configure(config)
+        self.demand = self.plant.i_rest  # held until the first command: the rest equilibrium
+        self.driver_state = DRIVER_ON
+        self.fault, self.fault_value = FAULT_NONE, 0.0
+        self.command_timeouts = 0
+        self._frozen_counter: int | None = None
+
+    # -- plant ------------------------------------------------------------------------
+    def _configure(self, config: PlantConfig) -> None:
+        for period in (self.sensor_period_s, self.truth_period_s, self.grid_ns * 1e-9):
+            config.check_frame_period(period)
+        self.config = config
+        self.plant = Plant(config, self.sensor_config)
+        self._sim_ns = 0
+        self._grid_s = self.grid_ns * 1e-9
+        self.sample = _rest_sample(self.plant)
+
+    @property
+    def driver_on(self) -> bool:
+        return self.driver_state == DRIVER_ON
+
+    def start(self, now_ns: int) -> None:
+        super().start(now_ns)
+        self._sim_ns = now_ns - now_ns % self.grid_ns
+
+    def _tick(self, now_ns: int) -> None:
+        target = now_ns - now_ns % self.grid_ns
+        while self._sim_ns < target:
+            self.sample = self.plant.advance(self.demand, self._grid_s, self.driver_on)
+            self._sim_ns += self.grid_ns
+
+    # -- transmission -----------------------------------------------------------------
+    def _compose(self, name: str, now_ns: int) -> dict[str, float] | None:
+        if name == "SENSOR_FRAME":
+            return self._sensor_signals()
+        truth = self.sample.truth
+        if name == "PLANT_TRUTH_1":
+            return {"TruePosition": truth.x, "TrueVelocity": truth.v, "LinePressure": truth.p1,
+                    "TrueChamberPressure": truth.p2}
+        if name == "PLANT_TRUTH_2":
+            return {"SpoolPosition": truth.xv, "ValveFlow": truth.q1, "ActuatorFlow": truth.q2,
+                    "TrueCoilCurrent": truth.i}
+        if name == "PLANT_STATUS":
+            e2e = self.monitors["VALVE_COMMAND"].e2e.counters
+            return {"DriverState": self.driver_state, "HysteresisMode": HYSTERESIS_CHOICE[truth.mode],
+                    "ActiveFault": self.fault, "CommandTimeouts": min(self.command_timeouts, 65535),
+                    "CommandE2EErrors": min(e2e.errors, 65535), "PlantTime": round(self._sim_ns * 1e-9, 3) % 16777.0}
+        return None
+
+    def _sensor_signals(self) -> dict[str, float] | None:
+        if self.fault == SENSOR_SILENCE:
+            return None
+        s = self.sample.sensors
+        x = s.x + (self.fault_value if self.fault == POSITION_OFFSET else 0.0)
+        if self.fault == SENSOR_COUNTER_FREEZE:
+            entry = self.tx["SENSOR_FRAME"].e2e
+            if self._frozen_counter is None:
+                self._frozen_counter = entry.counter
+            entry.counter = (self._frozen_counter - 1) % 15  # next_counter() repeats the frozen value
+        return {"ClutchPosition": x, "ChamberPressure": s.p2, "SupplyPressure": s.ps, "ValveCurrent": s.i}
+
+    def _mangle(self, name: str, data):
+        if name == "SENSOR_FRAME" and self.fault == SENSOR_CRC_CORRUPT:
+            data = bytearray(data)
+            data[0] ^= 0x01
+        return data
+
+    # -- reception --------------------------------------------------------------------
+    def _on_message(self, name: str, signals: dict[str, float], now_ns: int) -> None:
+        if name == "VALVE_COMMAND":
+            self._on_command(signals, now_ns)
+        elif name == "PLANT_CONFIG":
+            self._on_config(signals)
+        elif name == "PLANT_FAULT":
+            self._on_fault(signals)
+
+    def _on_command(self, signals: dict[str, float], now_ns: int) -> None:
+        if self.fault == COMMAND_IGNORED:
+            return
+        if self.driver_state == DRIVER_OFF_TIMEOUT:
+            log.warning("PLANT: valve command back at t=%.6f s, driver on again", now_ns * 1e-9)
+        self.demand = signals["CurrentDemand"]
+        self.driver_state = DRIVER_ON if signals["DriverEnable"] else DRIVER_OFF_BY_COMMAND
+
+    def _on_timeout(self, name: str, now_ns: int) -> None:
+        if name != "VALVE_COMMAND":
+            return
+        self.command_timeouts += 1
+        self.driver_state = DRIVER_OFF_TIMEOUT
+        log.warning("PLANT: VALVE_COMMAND timed out at t=%.6f s: valve driver off (zero current)", now_ns * 1e-9)
+
+    def _on_e2e_error(self, name: str, status: E2EStatus, now_ns: int) -> None:
+        log.warning("PLANT: %s rejected (%s) at t=%.6f s; last valid command held", name, status.value, now_ns * 1e-9)
+
+    def _on_config(self, signals: dict[str, float]) -> None:
+        preset = PIPELINE_BY_CHOICE.get(int(signals["Pipeline"]))
+        if preset is None:
+            log.error("PLANT: PLANT_CONFIG.Pipeline %s unknown; configuration ignored", signals["Pipeline"])
+            return
+        self.sensor_period_s = signals["SensorPeriod"]
+        self.truth_period_s = signals["TruthPeriod"]
+        self.tx["SENSOR_FRAME"].period_ns = round(self.sensor_period_s * 1e9)
+        for name in ("PLANT_TRUTH_1", "PLANT_TRUTH_2"):
+            self.tx[name].period_ns = round(self.truth_period_s * 1e9)
+        config = PlantConfig.from_preset(preset, **_overrides(self.config, ps=signals["SupplyPressureSetting"]))
+        self._configure(config)
+        self.demand = self.plant.i_rest
+        log.info("PLANT: reconfigured to %s, ps=%.0f Pa, reset to rest", preset, config.ps)
+
+    def _on_fault(self, signals: dict[str, float]) -> None:
+        fault, value = int(signals["FaultType"]), float(signals["FaultValue"])
+        if fault == SUPPLY_PRESSURE:
+            self.plant.set_supply_pressure(value)
+        elif self.fault == SUPPLY_PRESSURE and fault != SUPPLY_PRESSURE:
+            self.plant.set_supply_pressure(self.config.ps)
+        self.fault, self.fault_value = fault, value
+        self._frozen_counter = None
+        log.warning("PLANT: fault %s injected (value %g)", fault, value)
+
+
+def _overrides(config: PlantConfig, **changes) -> dict:
+    """The configuration's non-pipeline values, to carry over a pipeline change."""
+    keep = {f: getattr(config, f) for f in config.__dataclass_fields__ if f not in ("l", "beta_e")}
+    return {**keep, **changes}
+
+
+def _grid_ns(grid_s: float | None, periods: list[float]) -> int:
+    if grid_s is not None:
+        if not grid_s > 0:
+            raise ConfigError(f"grid_s: expected a period > 0, got {grid_s!r}")
+        return int(round(grid_s * 1e9))
+    ns = [int(round(p * 1e9)) for p in periods]
+    return math.gcd(*ns)
+
+
+def _rest_sample(plant: Plant) -> PlantSample:
+    truth = plant.truth()
+    return PlantSample(plant.t, Measured(truth.x, truth.p2, plant.config.ps, truth.i), truth)

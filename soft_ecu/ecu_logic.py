@@ -1,0 +1,193 @@
+"""The soft ECU without the bus: shift state machine, reference handling, controller, safe reaction.
+
+:meth:`ClutchEcu.sample` is the per-sample function. The CAN node (:mod:`soft_ecu.node`) calls it
+every Ts with the decoded sensor frame; the offline closed loop calls it with the plant's
+sensors directly. Hence offline and on-bus runs cannot disagree beyond the DBC's quantisation.
+
+State machine (``EcuState`` values are the DBC's ECU_STATUS.EcuState table)::
+
+    INIT --sensors valid--> ENGAGED --OPEN--> OPENING --x* at x_open--> OPEN --CLOSE--> CLOSING --x* at 0--> ENGAGED
+                            ENGAGED --FULL_SHIFT--> OPENING --0.45 T--> CLOSING --end--> ENGAGED
+    any --sensor timeout / 3 consecutive E2E errors / ps below limit--> FAULT --CLEAR_FAULT and sensors valid--> ENGAGED
+
+A request that the current state cannot serve (OPEN while open or moving, CLOSE while engaged,
+a shift time out of range) is refused: the state is unchanged and ECU_STATUS reports
+BAD_REQUEST until the next accepted request. In FAULT the ECU disables the valve driver
+(DriverEnable OFF, CurrentDemand 0): the spool returns to its dumping stop and the diaphragm
+spring closes the clutch, the state an AMT expects when the ECU cannot see the clutch.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+from soft_ecu.controller import ClutchController
+from soft_ecu.design_model import DesignModel
+from soft_ecu.gains import Gains
+from soft_ecu.reference import ReferenceTrajectory, ShiftProfile, generate_reference
+
+
+class EcuState(enum.IntEnum):
+    INIT = 0
+    ENGAGED = 1
+    OPENING = 2
+    OPEN = 3
+    CLOSING = 4
+    FAULT = 5
+
+
+class FaultCode(enum.IntEnum):
+    NONE = 0
+    SENSOR_TIMEOUT = 1
+    SENSOR_E2E = 2
+    SUPPLY_LOW = 3
+    BAD_REQUEST = 4
+
+
+class ShiftCommand(enum.IntEnum):
+    NONE = 0
+    OPEN = 1
+    CLOSE = 2
+    FULL_SHIFT = 3
+    CLEAR_FAULT = 4
+
+
+MIN_SHIFT_TIME_S = 0.05
+MAX_SHIFT_TIME_S = 10.0
+E2E_ERRORS_TO_FAULT = 3
+SETTLE_TAIL_FRACTION = 0.3
+SUPPLY_LOW_PA = 2.5e6  #: below this the valve cannot deliver the flow the stroke needs (MODEL.md 3.5)
+_KIND = {ShiftCommand.OPEN: "open", ShiftCommand.CLOSE: "close", ShiftCommand.FULL_SHIFT: "full"}
+
+
+@dataclass
+class _ActiveShift:
+    command: ShiftCommand
+    T: float
+    t_start: float
+    reference: ReferenceTrajectory
+
+    def elapsed(self, t: float) -> float:
+        return t - self.t_start
+
+
+def _reference_from(profile: ShiftProfile, x_start: float) -> ReferenceTrajectory:
+    """The profile's reference with the generator at rest at ``x_start`` (the movement starts at once)."""
+    t, r = profile.samples()
+    vmax, amax, Tj = profile.bounds
+    return ReferenceTrajectory(t[1] - t[0], t, r, generate_reference(r, vmax, amax, Tj, t[1] - t[0], x0=x_start))
+
+
+class ClutchEcu:
+    """The soft ECU's application: serves shift requests, runs the controller every sample."""
+
+    def __init__(self, design: DesignModel, Ts: float, *, gains: Gains | None = None,
+                 computation_delay: bool = False, x_open: float = 8.0e-3):
+        self.design = design
+        self.controller = ClutchController(design, Ts, gains, computation_delay)
+        self.Ts = Ts
+        self.x_open = x_open
+        self.state = EcuState.INIT
+        self.fault = FaultCode.NONE
+        self.request_id = 0
+        self.shift: _ActiveShift | None = None
+        self.hold_ref = 0.0  #: x* while no shift is running
+        self._pending: tuple[ShiftCommand, float, int] | None = None
+        self.driver_enable = True
+        self.i_out = self.controller.i_rest
+
+    # -- requests --------------------------------------------------------------------
+    def request(self, command: int, shift_time_s: float, request_id: int) -> None:
+        """Queue a request; it takes effect at the next sample."""
+        self._pending = (ShiftCommand(command) if command in ShiftCommand._value2member_map_ else None,
+                         shift_time_s, request_id)
+
+    def _serve_pending(self, t: float) -> None:
+        command, T, request_id = self._pending
+        self._pending = None
+        if command == ShiftCommand.CLEAR_FAULT:
+            if self.state == EcuState.FAULT:
+                self.state, self.fault, self.hold_ref, self.shift = EcuState.ENGAGED, FaultCode.NONE, 0.0, None
+                self.request_id = request_id
+            return
+        if command is None or command == ShiftCommand.NONE or not self._can_serve(command, T):
+            if self.state != EcuState.FAULT:
+                self.fault = FaultCode.BAD_REQUEST
+            return
+        x_start = self.hold_ref
+        # The tail lets the filter settle on the final set-point before the state machine moves on.
+        profile = ShiftProfile(T=T, kind=_KIND[command], t0=0.0, tail=SETTLE_TAIL_FRACTION * T,
+                               x_open=self.x_open, x_start=x_start)
+        self.shift = _ActiveShift(command, T, t, _reference_from(profile, x_start))
+        self.state = EcuState.CLOSING if command == ShiftCommand.CLOSE else EcuState.OPENING
+        self.fault = FaultCode.NONE
+        self.request_id = request_id
+
+    def _can_serve(self, command: ShiftCommand, T: float) -> bool:
+        if not MIN_SHIFT_TIME_S <= T <= MAX_SHIFT_TIME_S:
+            return False
+        if command in (ShiftCommand.OPEN, ShiftCommand.FULL_SHIFT):
+            return self.state == EcuState.ENGAGED
+        return self.state == EcuState.OPEN  # CLOSE
+
+    # -- per sample ------------------------------------------------------------------
+    def sample(self, t: float, x_m: float, p2_m: float, ps_m: float, sensor_fault: FaultCode = FaultCode.NONE) -> float:
+        """One control sample at time ``t`` [s]; returns the current demand to send [A]."""
+        if sensor_fault != FaultCode.NONE or (self.state not in (EcuState.INIT, EcuState.FAULT) and ps_m < SUPPLY_LOW_PA):
+            self._enter_fault(sensor_fault if sensor_fault != FaultCode.NONE else FaultCode.SUPPLY_LOW)
+        if self.state == EcuState.INIT:
+            self.state = EcuState.ENGAGED
+        if self._pending is not None:
+            self._serve_pending(t)
+        if self.state == EcuState.FAULT:
+            self.driver_enable, self.i_out = False, 0.0
+            return self.i_out
+        x_ref, v_ref, a_ref, j_ref = self._reference(t)
+        self.driver_enable = True
+        self.i_out = self.controller.step(x_m, p2_m, ps_m, x_ref, v_ref, a_ref, j_ref)
+        return self.i_out
+
+    def _reference(self, t: float) -> tuple[float, float, float, float]:
+        shift = self.shift
+        if shift is None:
+            return self.hold_ref, 0.0, 0.0, 0.0
+        elapsed = shift.elapsed(t)
+        sample = shift.reference.sample(elapsed)
+        if shift.command == ShiftCommand.FULL_SHIFT and self.state == EcuState.OPENING and elapsed >= 0.45 * shift.T:
+            self.state = EcuState.CLOSING
+        if elapsed >= shift.reference.t[-1]:
+            self._finish(shift)
+        return sample
+
+    def _finish(self, shift: _ActiveShift) -> None:
+        self.shift = None
+        self.hold_ref = float(shift.reference.r[-1])
+        self.state = EcuState.OPEN if shift.command == ShiftCommand.OPEN else EcuState.ENGAGED
+
+    def _enter_fault(self, code: FaultCode) -> None:
+        if self.state != EcuState.FAULT:
+            self.state, self.fault, self.shift, self._pending = EcuState.FAULT, code, None, None
+
+    # -- reporting -------------------------------------------------------------------
+    def reference_at(self, t: float) -> float:
+        """x* of the reference generator at ``t`` (it runs at Tr, independently of Ts); pure."""
+        shift = self.shift
+        if self.state == EcuState.FAULT:
+            return 0.0
+        if shift is None:
+            return self.hold_ref
+        return shift.reference.sample(shift.elapsed(t))[0]
+
+    @property
+    def x_ref(self) -> float:
+        """x* used at the last control sample."""
+        return self.controller.signals.x_ref if self.state != EcuState.FAULT else 0.0
+
+    @property
+    def p2_ref(self) -> float:
+        return self.controller.signals.p2_ref if self.state != EcuState.FAULT else 0.0
+
+    @property
+    def saturated(self) -> bool:
+        return bool(self.controller.signals.saturated) and self.state != EcuState.FAULT
