@@ -64,9 +64,10 @@ def _first_crossing(t: np.ndarray, y: np.ndarray, level: float, t_from: float, r
     return float(tt[k - 1] + frac * (tt[k] - tt[k - 1]))
 
 
-def time_above(t: np.ndarray, y: np.ndarray, level: float, t_from: float = -math.inf) -> float:
-    """Total time with y > level from ``t_from`` on, crossings interpolated."""
-    mask = t >= t_from
+def time_above(t: np.ndarray, y: np.ndarray, level: float, t_from: float = -math.inf,
+               t_to: float = math.inf) -> float:
+    """Total time with y > level within [t_from, t_to], crossings interpolated."""
+    mask = (t >= t_from) & (t <= t_to)
     tt, yy = t[mask], y[mask] - level
     if tt.size < 2:
         return 0.0
@@ -90,11 +91,17 @@ def tracking_error(t: np.ndarray, x: np.ndarray, x_ref: np.ndarray, t_from: floa
 
 
 def shift_indexes(t: np.ndarray, x: np.ndarray, x_ref: np.ndarray, *, kind: str, T: float, t0: float,
-                  x_open: float = X_OPEN) -> ShiftIndexes:
-    """Indexes of one shift starting at ``t0`` (the first sample of the movement)."""
+                  x_open: float = X_OPEN, t_until: float = math.inf) -> ShiftIndexes:
+    """Indexes of one shift starting at ``t0`` (the first sample of the movement).
+
+    ``t_until`` ends the search for crossings and the traction-interruption count (the next
+    request, when shifts follow each other).
+    """
     if kind not in WINDOW_FRACTION:
         raise ValueError(f"kind: expected one of {sorted(WINDOW_FRACTION)}, got {kind!r}")
     t, x, x_ref = (np.asarray(a, dtype=float) for a in (t, x, x_ref))
+    inside = t <= t_until
+    t, x, x_ref = t[inside], x[inside], x_ref[inside]
     rms, peak, n = tracking_error(t, x, x_ref, t0, t0 + WINDOW_FRACTION[kind] * T)
     opening = closing = ti = None
     if kind in ("full", "open"):
@@ -105,5 +112,5 @@ def shift_indexes(t: np.ndarray, x: np.ndarray, x_ref: np.ndarray, *, kind: str,
         hit = _first_crossing(t, x, CLOSED_THRESHOLD, t_cmd, rising=False)
         closing = None if hit is None else hit - t_cmd
     if kind == "full":
-        ti = time_above(t, x, KISS_THRESHOLD, t0)
+        ti = time_above(t, x, KISS_THRESHOLD, t0, t_until)
     return ShiftIndexes(kind, T, t0, rms, peak, opening, closing, ti, n)

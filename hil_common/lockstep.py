@@ -32,7 +32,7 @@ class LockstepMaster:
         tick_s: float,
         participants: dict[str, int],
         *,
-        on_frame: Callable[[can.Message], None],
+        on_frame: Callable[[can.Message], None],  # every frame received, acknowledgements included
         local: Iterable[LockstepRunner] = (),
         codec: Codec | None = None,
         ack_timeout_s: float = 10.0,
@@ -92,9 +92,9 @@ class LockstepMaster:
                         f"within {self.ack_timeout_s:g} s (node dead or silent)"
                     )
                 continue
+            self.on_frame(msg)
             node = self._acks.get(msg.arbitration_id)
             if node is None:
-                self.on_frame(msg)
                 continue
             ack = self._ack_codec[msg.arbitration_id].decode(bytes(msg.data))
             if int(ack["Tick"]) == tick and int(ack["Phase"]) == phase:

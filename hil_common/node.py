@@ -81,6 +81,8 @@ class NodeABC(abc.ABC):
         self.codec = codec or Codec()
         self.rx_stats = RxStats()
         self.tx_listeners: list[Callable[[can.Message, int], None]] = []
+        #: called with (frame, arrival_ns, frame_ts_ns) for every frame received, before any check
+        self.rx_listeners: list[Callable[[can.Message, int, int], None]] = []
         self.tx = self._build_tx(tx_periods or {})
         self.monitors = self._build_monitors(rx_periods or {}, timeout_factor)
 
@@ -122,6 +124,8 @@ class NodeABC(abc.ABC):
 
     def handle_frame(self, msg: can.Message, arrival_ns: int, frame_ts_ns: int) -> None:
         """Decode, check and dispatch one received frame; bad frames are counted, not raised."""
+        for listener in self.rx_listeners:
+            listener(msg, arrival_ns, frame_ts_ns)
         mc = self.codec.by_id.get(msg.arbitration_id)
         if mc is None or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
             self.rx_stats.unknown_ids[hex(msg.arbitration_id)] += 1

@@ -1,0 +1,72 @@
+"""``clutch-bench``: the command line of the bench.
+
+Subcommands: ``run`` a scenario, run only the ``plant`` emulator or only the soft ``ecu`` on a
+bus, rebuild the ``report`` of a finished run, list the ``dbc`` with its bus load.
+Errors name the bad option and what was expected, and exit with status 2; ``--debug`` shows
+the traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+
+from hil_common.errors import BenchError, ConfigError
+
+EXIT_USAGE = 2
+EXIT_FAILED = 1
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # argparse's own errors: exit 2 with the option named
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from bench.commands import dbc_cmd, node_cmds, report_cmd, run_cmd
+
+    parser = _Parser(prog="clutch-bench", description="CAN-bus HIL bench for hydraulic clutch ECUs.")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for module in (run_cmd, node_cmds, report_cmd, dbc_cmd):
+        module.add_subparsers(sub)
+    return parser
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    return build_parser().parse_args(argv)
+
+
+def _sigterm_as_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    args = parse_args(argv)
+    logging.basicConfig(level=[logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)],
+                        format="%(levelname)s %(name)s: %(message)s")
+    signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+    try:
+        return int(args.func(args, argv) or 0)
+    except ConfigError as exc:
+        if args.debug:
+            raise
+        print(f"clutch-bench {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except BenchError as exc:
+        if args.debug:
+            raise
+        print(f"clutch-bench {args.command}: failed: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        print(f"clutch-bench {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,73 @@
+"""``clutch-bench plant`` and ``clutch-bench ecu``: one node alone on a shared bus.
+
+``plant`` is what a test engineer starts for a production ECU on a real bus; ``ecu`` runs the
+soft ECU alone (for example against another plant). In lockstep each waits for the bench's
+LOCKSTEP_SYNC frames and exits on STOP; in realtime it runs until Ctrl-C (or ``--duration``).
+Each opens the bus with kernel id filters for exactly what it consumes, then prints READY.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import threading
+
+from bench.commands.common import add_scenario_arguments, bus_settings, load_scenario, positive_float, require_shared_bus
+from hil_common.bus import open_bus
+from hil_common.clock import LockstepRunner, RealtimeRunner
+
+log = logging.getLogger(__name__)
+
+
+def add_subparsers(sub) -> None:
+    for role, text in (("plant", "run only the plant emulator (PLANT node), for a real ECU on a real bus"),
+                       ("ecu", "run only the soft ECU (ECU node)")):
+        p = sub.add_parser(role, help=text, description=text + ".")
+        add_scenario_arguments(p, positional=False)
+        p.add_argument("--duration", type=positive_float, default=None, help="realtime: stop after this many seconds")
+        p.add_argument("--quiet", action="store_true", help="no dashboard, no progress (used when the bench starts it)")
+        p.set_defaults(func=run, role=role)
+
+
+def build_node(role: str, bus, scenario, clock: str):
+    from bench.orchestrator import build_ecu_node, build_plant_node, lockstep_tick_s
+
+    if role == "plant":
+        return build_plant_node(bus, scenario, lockstep_tick_s(scenario) if clock == "lockstep" else None)
+    return build_ecu_node(bus, scenario)
+
+
+def run(args, argv) -> int:
+    from plant_emulator.node import PlantNode
+    from soft_ecu.node import EcuNode
+
+    scenario = load_scenario(args)
+    settings = bus_settings(args)
+    require_shared_bus(settings, args.role)
+    clock = args.clock or scenario.clock
+    node_class = PlantNode if args.role == "plant" else EcuNode
+    bus = open_bus(settings, rx_ids=node_class.rx_ids())
+    try:
+        node = build_node(args.role, bus, scenario, clock)
+        print("READY", flush=True)
+        if clock == "lockstep":
+            LockstepRunner(node).run()
+        else:
+            _run_realtime(node, args)
+    finally:
+        bus.shutdown()
+    return 0
+
+
+def _run_realtime(node, args) -> None:
+    stop = threading.Event()
+    runner = RealtimeRunner(node, node.grid_ns * 1e-9)
+    if args.quiet or not sys.stdout.isatty():
+        try:
+            runner.run(stop, args.duration)
+        except KeyboardInterrupt:
+            pass
+        return
+    from bench.dashboard import node_dashboard
+
+    node_dashboard(node, runner, stop, args.duration)

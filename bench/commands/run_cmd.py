@@ -1,0 +1,35 @@
+"""``clutch-bench run [SCENARIO]``."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from bench.commands.common import add_scenario_arguments, bus_settings, load_scenario
+from bench.orchestrator import Orchestrator, RunOptions
+
+
+def add_subparsers(sub) -> None:
+    p = sub.add_parser("run", help="run a scenario against the ECU on the bus",
+                       description="Run a scenario: start the plant emulator and (unless --real-ecu) the soft "
+                                   "ECU, send the shift requests, record the bus, compute metrics and verdicts.")
+    add_scenario_arguments(p, positional=True)
+    p.add_argument("--logs", type=Path, default=Path("logs"), help="folder for run folders (default: ./logs)")
+    p.add_argument("--real-ecu", action="store_true", help="a production ECU is on the bus: do not start the soft ECU")
+    p.add_argument("--no-dashboard", action="store_true", help="plain progress lines even on a terminal")
+    p.set_defaults(func=run)
+
+
+def run(args, argv) -> int:
+    from bench.dashboard import make_progress
+
+    scenario = load_scenario(args)
+    settings = bus_settings(args)
+    progress = make_progress(scenario, settings, enabled=not args.no_dashboard)
+    options = RunOptions(clock=args.clock, logs_dir=args.logs, real_ecu=args.real_ecu,
+                         on_progress=progress.update, argv=["clutch-bench", *argv])
+    orchestrator = Orchestrator(scenario, settings, options)
+    with progress:
+        result = orchestrator.run()
+    progress.final(result)
+    return 0 if result.passed else 1
