@@ -99,15 +99,14 @@ class E2EChecker:
     config: E2EConfig
     counters: E2ECounters = field(default_factory=E2ECounters)
     last_counter: int | None = None
+    _rejected_since_ok: int = 0  #: CRC errors since the last good frame (their counters are unknown)
 
     def check(self, data: bytes | bytearray) -> E2EStatus:
         """Check one frame and update the counts."""
-        if not e2e_p01_check(bytearray(data), self.config.data_id, length=len(data)):
-            self.counters.crc_errors += 1
-            return E2EStatus.CRC_ERROR
         counter = data[1] & 0x0F
-        if counter >= COUNTER_MODULO:
+        if counter >= COUNTER_MODULO or not e2e_p01_check(bytearray(data), self.config.data_id, length=len(data)):
             self.counters.crc_errors += 1
+            self._rejected_since_ok += 1
             return E2EStatus.CRC_ERROR
         previous, self.last_counter = self.last_counter, counter
         if previous is None:
@@ -117,9 +116,12 @@ class E2EChecker:
         if delta == 0:
             self.counters.repeated += 1
             return E2EStatus.REPEATED
-        if delta > 1:
+        # frames rejected for their CRC account for part of the gap; only the rest was lost
+        lost = delta - 1 - self._rejected_since_ok
+        self._rejected_since_ok = 0
+        if lost > 0:
             self.counters.jumps += 1
-            self.counters.lost_frames += delta - 1
+            self.counters.lost_frames += lost
             return E2EStatus.JUMP
         self.counters.ok += 1
         return E2EStatus.OK

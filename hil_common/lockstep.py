@@ -67,8 +67,14 @@ class LockstepMaster:
     def stop(self) -> None:
         """Tell every node the run is over."""
         self._send_sync(0, Phase.STOP)
+        self._poll_local()
+
+    def _poll_local(self) -> None:
         for runner in self.local:
-            runner.poll()
+            try:
+                runner.poll()
+            except Exception as exc:  # a crash of an in-process node fails the run, naming the node
+                raise NodeFailure(f"{runner.node.NAME} crashed: {exc!r}") from exc
 
     def _send_sync(self, tick: int, phase: int) -> None:
         data = self._sync.encode({"Tick": tick, "Phase": phase, "TickPeriod": self.tick_us})
@@ -80,8 +86,7 @@ class LockstepMaster:
     def _collect_acks(self, tick: int, phase: int, waiting: set[str]) -> None:
         deadline = time.monotonic() + self.ack_timeout_s
         while waiting:
-            for runner in self.local:
-                runner.poll()
+            self._poll_local()
             msg = self.bus.recv(timeout=0 if self.local else max(0.0, deadline - time.monotonic()))
             if msg is None:
                 if self.local and not self._remote_waiting(waiting):

@@ -94,3 +94,15 @@ def test_unsupported_profile_is_rejected():
     message.dbc.attributes["E2EProfile"].value = "P05"
     with pytest.raises(E2EError, match="P05"):
         E2EConfig.of(message)
+
+
+def test_frame_after_a_crc_error_is_not_also_a_jump():
+    protector, checker = E2EProtector(CONFIG), E2EChecker(CONFIG)
+    checker.check(_frame(protector))
+    bad = bytearray(_frame(protector))
+    bad[5] ^= 0x40
+    assert checker.check(bytes(bad)) is E2EStatus.CRC_ERROR
+    assert checker.check(_frame(protector)) is E2EStatus.OK
+    _frame(protector)  # now one frame really lost
+    assert checker.check(_frame(protector)) is E2EStatus.JUMP
+    assert (checker.counters.crc_errors, checker.counters.jumps, checker.counters.lost_frames) == (1, 1, 1)
