@@ -1,15 +1,346 @@
-"""Progress display of a run: plain progress lines (the rich live dashboard comes in a later change)."""
+"""Progress display of a run: the rich live dashboard on a terminal, plain lines otherwise.
+
+The dashboard is split the way cantools' monitor is: :func:`collect` copies what the bench
+exposes (``BenchNode.snapshot()``, ``monitor_snapshots()``, realtime runner stats) into a
+:class:`DashboardData`, and :func:`render` is a pure function of that copy, so tests render
+it into a capture console without a thread or a terminal. :class:`LiveDashboard` drives a
+``rich.live.Live(auto_refresh=False)`` from ``update(orchestrator)``: the orchestrator calls it
+from the thread that owns the run (lockstep: the main thread; realtime: its watcher thread),
+so no background refresh thread races the snapshots; refreshes are throttled to ``refresh_hz``.
+
+"So far" figures are partial: per shift, the rms and max of x - x* over the live trace points
+seen up to now (1 kHz samples of PLANT_TRUTH_1 with the held ECU_STATUS x*), compared with
+the shift's thresholds; timeouts and E2E errors are the bench monitors' running counts. The
+verdict of record is computed from the bus log at the end (``print_summary``).
+"""
 
 from __future__ import annotations
 
-import sys
+import math
+import threading
 import time
+from dataclasses import dataclass, field
 
-from rich.console import Console
 from rich import box
+from rich.console import Console, Group, RenderableType
 from rich.table import Table
+from rich.text import Text
 
 from bench.report import SUMMARY_HEADER, summary_rows
+
+MM, MPA = 1e3, 1e-6
+BRAILLE_BASE = 0x2800
+#: braille dot bit of (column 0/1, row 0..3) within one cell
+_DOTS = ((0x01, 0x02, 0x04, 0x40), (0x08, 0x10, 0x20, 0x80))
+_ECU_STATES = {0: "INIT", 1: "ENGAGED", 2: "OPENING", 3: "OPEN", 4: "CLOSING", 5: "FAULT"}
+_ECU_FAULTS = {0: "NONE", 1: "SENSOR_TIMEOUT", 2: "SENSOR_E2E", 3: "SUPPLY_LOW", 4: "BAD_REQUEST"}
+_DRIVER = {0: "off (command)", 1: "on", 2: "off (timeout)"}
+TRACE_KEYS = ("t", "x", "x_ref", "p2", "p2_ref")
+_DURATION_FRACTION = {"full": 1.0, "open": 0.45, "close": 0.55}  # bench.scenario.DURATION_FRACTION
+
+
+# -- partial figures ---------------------------------------------------------------------
+@dataclass
+class ShiftSoFar:
+    """Running x - x* figures of one shift over the trace points seen so far."""
+
+    n: int = 0
+    sum_sq: float = 0.0
+    max_abs: float = 0.0
+
+    @property
+    def rms(self) -> float:
+        return math.sqrt(self.sum_sq / self.n) if self.n else 0.0
+
+
+class RunningFigures:
+    """Accumulates per-shift errors from successive trace copies (each point counted once)."""
+
+    def __init__(self, shifts, duration: float | None = None, points: int = 240):
+        self.shifts = tuple(shifts)
+        self.per_shift = [ShiftSoFar() for _ in self.shifts]
+        self.last_t = -math.inf
+        #: the whole run, decimated to about ``points`` samples (the live trace keeps only 0.4 s)
+        self.history: dict[str, list[float]] = {k: [] for k in TRACE_KEYS}
+        self._history_dt = (duration / points) if duration else 0.0
+        self._next_history_t = -math.inf
+
+    def ingest(self, trace: dict) -> None:
+        ts = trace.get("t", [])
+        for k, t in enumerate(ts):
+            if t <= self.last_t:
+                continue
+            self.last_t = t
+            if t >= self._next_history_t:
+                for key in TRACE_KEYS:
+                    self.history[key].append(trace[key][k])
+                self._next_history_t = t + self._history_dt
+            j = self._shift_at(t)
+            if j is None:
+                continue
+            e = abs(trace["x"][k] - trace["x_ref"][k])
+            s = self.per_shift[j]
+            s.n += 1
+            s.sum_sq += e * e
+            s.max_abs = max(s.max_abs, e)
+
+    def _shift_at(self, t: float) -> int | None:
+        for j, s in enumerate(self.shifts):
+            if s.t_request <= t <= s.t_request + _DURATION_FRACTION[s.command] * s.T:
+                return j
+        return None
+
+    def copy(self) -> list[ShiftSoFar]:
+        return [ShiftSoFar(s.n, s.sum_sq, s.max_abs) for s in self.per_shift]
+
+
+# -- data --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DashboardData:
+    """Everything one frame of the run dashboard shows (a copy: rendering reads nothing else)."""
+
+    scenario: str
+    clock: str
+    duration: float
+    view: object  #: bench.bench_node.LiveView
+    monitors: dict  #: name -> hil_common.monitor.MonitorSnapshot
+    shifts: tuple  #: bench.scenario.ShiftStep
+    so_far: list = field(default_factory=list)  #: ShiftSoFar per shift
+    frame_bits: dict = field(default_factory=dict)  #: name -> worst-case bits per frame
+    bitrate: int = 1_000_000
+    realtime: dict = field(default_factory=dict)  #: runner name -> RealtimeStats-like (steps, overruns, ...)
+    bus: str = ""
+    history: dict = field(default_factory=dict)  #: whole-run decimated trace (RunningFigures.history)
+
+
+def frame_bits(codec) -> dict[str, int]:
+    """Worst-case bits of every contract message (bit stuffing included)."""
+    from hil_common.busload import frame_bits_worst_case
+
+    return {m.name: frame_bits_worst_case(m.length, m.is_extended_frame) for m in codec.db.messages}
+
+
+def collect(orchestrator, running: RunningFigures | None = None, bits: dict | None = None,
+            bitrate: int | None = None) -> DashboardData | None:
+    """Copy what the dashboard shows from a running orchestrator (None before the bench exists)."""
+    bench = orchestrator.bench
+    if bench is None:
+        return None
+    from hil_common.contract import bitrate as dbc_bitrate
+
+    view = bench.snapshot()
+    if running is not None:
+        running.ingest(view.trace)
+    realtime = {}
+    # The orchestrator keeps only the bench's runner as an attribute during the run (node
+    # runners are locals of _run_realtime); the full stats land in realtime_stats at the end.
+    runner = getattr(orchestrator, "_bench_runner", None)
+    if orchestrator.clock == "realtime" and runner is not None:
+        realtime["BENCH"] = vars(runner.stats).copy()
+    for name, stats in (orchestrator.realtime_stats or {}).items():
+        realtime[name] = dict(stats)
+    desc = orchestrator.settings.describe()
+    return DashboardData(
+        scenario=orchestrator.scenario.name, clock=orchestrator.clock, duration=orchestrator.scenario.duration,
+        view=view, monitors=bench.monitor_snapshots(), shifts=tuple(orchestrator.scenario.shifts),
+        so_far=running.copy() if running is not None else [],
+        frame_bits=bits if bits is not None else frame_bits(orchestrator.codec),
+        bitrate=bitrate or dbc_bitrate(orchestrator.codec.db), realtime=realtime,
+        bus=f"{desc.get('interface', '?')}:{desc.get('channel', '')}",
+        history={k: list(v) for k, v in running.history.items()} if running is not None else {})
+
+
+# -- drawing -----------------------------------------------------------------------------
+def braille_plot(series: list[tuple[list[float], list[float], str]], width: int, height: int,
+                 t_range: tuple[float, float], y_range: tuple[float, float]) -> list[Text]:
+    """Lines of a braille plot of ``(t, y, style)`` series; later series draw over earlier ones."""
+    cols, rows = 2 * width, 4 * height
+    cells = [[0] * width for _ in range(height)]
+    styles = [[""] * width for _ in range(height)]
+    t0, t1 = t_range
+    y0, y1 = y_range
+    span_t, span_y = (t1 - t0) or 1.0, (y1 - y0) or 1.0
+    for ts, ys, style in series:
+        last_row = None
+        for t, y in zip(ts, ys):
+            c = int((t - t0) / span_t * (cols - 1) + 0.5)
+            r = int((y1 - y) / span_y * (rows - 1) + 0.5)
+            if not (0 <= c < cols):
+                last_row = None
+                continue
+            r = min(max(r, 0), rows - 1)
+            lo, hi = (r, r) if last_row is None else (min(r, last_row), max(r, last_row))
+            for rr in range(lo, hi + 1):  # join steep steps with a vertical stroke
+                cells[rr // 4][c // 2] |= _DOTS[c % 2][rr % 4]
+                styles[rr // 4][c // 2] = style
+            last_row = r
+    lines = []
+    for row, srow in zip(cells, styles):
+        text = Text()
+        for bits, style in zip(row, srow):
+            text.append(chr(BRAILLE_BASE + bits) if bits else " ", style=style or None)
+        lines.append(text)
+    return lines
+
+
+def _plot_block(title: str, legend: list[tuple[str, float, str]], series, width: int, height: int,
+                t_range, y_range, unit_scale: float, unit: str) -> list[Text]:
+    """A titled plot: y labels on the left, current values on the right."""
+    plot_w = width - 5 - 1 - 16
+    lines = [Text(title, style="bold")]
+    plot = braille_plot(series, plot_w, height, t_range, y_range)
+    for k, line in enumerate(plot):
+        label = f"{y_range[1] * unit_scale:4.1f}" if k == 0 else (f"{y_range[0] * unit_scale:4.1f}" if k == height - 1 else "")
+        row = Text(f"{label:>4}│", style="dim")
+        row.append_text(line)
+        if k < len(legend):
+            name, value, style = legend[k]
+            row.append(f" {name:<3}{value * unit_scale:7.3f} {unit}", style=style)
+        lines.append(row)
+    return lines
+
+
+def _fmt_ms(value: float | None) -> str:
+    return "-" if value is None else f"{value * 1e3:.3f}"
+
+
+def messages_table(monitors: dict, title: str | None = None) -> Table:
+    """Per periodic message: rate, expected rate, cycle-time jitter, E2E errors, timeouts."""
+    table = Table(box=box.SIMPLE_HEAD, padding=0, show_edge=False, pad_edge=False, title=title,
+                  title_justify="left", title_style="bold")
+    for name, justify in (("message", "left"), ("rate Hz", "right"), ("exp Hz", "right"),
+                          ("jitter ms", "right"), ("max ms", "right"), ("E2E err", "right"), ("timeouts", "right")):
+        table.add_column(name, justify=justify, no_wrap=True)
+    for name, m in sorted(monitors.items()):
+        if m.period_s is None:
+            continue  # event messages (requests, lockstep acks) have no rate to judge
+        e2e = "-" if m.e2e is None else str(m.e2e.errors)
+        table.add_row(name, f"{m.rate_hz:.1f}", f"{1.0 / m.period_s:.0f}", _fmt_ms(m.cycle_std_s if m.frames > 2 else None),
+                      _fmt_ms(m.cycle_max_s if m.frames > 1 else None), e2e,
+                      Text(str(m.timeouts) + (" now" if m.timed_out else ""), style="red" if m.timeouts else ""))
+    return table
+
+
+def bus_load(monitors: dict, bits: dict, bitrate: int) -> float:
+    """Fraction of the bus used by the observed frames (their measured rates, worst-case stuffing)."""
+    return sum(m.rate_hz * bits.get(name, 0) for name, m in monitors.items()) / bitrate
+
+
+def _shift_line(data: DashboardData) -> Text:
+    v, shifts = data.view, data.shifts
+    k = v.shift_index
+    if k < 0 or k >= len(shifts):
+        first = shifts[0].t_request if shifts else 0.0
+        return Text(f"shift -/{len(shifts)}: waiting (first request at {first:.3f} s)")
+    s = shifts[k]
+    moving_end = s.t_request + _DURATION_FRACTION[s.command] * s.T
+    since = v.t - s.t_request
+    if v.t < moving_end:
+        stage = f"moving ({since:.2f} of {moving_end - s.t_request:.2f} s)"
+    elif v.t < s.t_done:
+        stage = f"settling (until {s.t_done:.2f} s)"
+    else:
+        stage = "dwell" + (f" (next at {shifts[k + 1].t_request:.2f} s)" if k + 1 < len(shifts) else "")
+    return Text(f"shift {k + 1}/{len(shifts)}: {s.command} T={s.T:g} s, sent {s.t_request:.3f} s: {stage}")
+
+
+def _so_far_line(data: DashboardData) -> Text:
+    v = data.view
+    timeouts = sum(m.timeouts for m in data.monitors.values())
+    e2e = sum(m.e2e.errors for m in data.monitors.values() if m.e2e is not None)
+    text = Text("so far: ")
+    done = sum(1 for s in data.shifts if v.t >= s.t_done)
+    text.append(f"{done}/{len(data.shifts)} shifts done  ")
+    text.append(f"timeouts {timeouts}  ", style="red" if timeouts else "green")
+    text.append(f"E2E err {e2e}", style="red" if e2e else "green")
+    k = v.shift_index
+    if 0 <= k < len(data.so_far) and data.so_far[k].n:
+        f, th = data.so_far[k], data.shifts[k].thresholds
+        bad = f.rms > th.get("rms_error", math.inf) or f.max_abs > th.get("max_error", math.inf)
+        text.append(f"  x-x* rms {f.rms * MM:.3f} max {f.max_abs * MM:.3f} mm",
+                    style="red" if bad else "green")
+    return text
+
+
+def render(data: DashboardData | None, width: int = 80) -> RenderableType:
+    """The run dashboard for one snapshot (pure: reads only ``data``)."""
+    if data is None:
+        return Text("starting the nodes ...")
+    v = data.view
+    head = Text(f"clutch-bench {data.scenario}", style="bold")
+    head.append(f"  {data.clock}  t={v.t:6.3f}/{data.duration:.3f} s  ")
+    head.append(f"ECU {_ECU_STATES.get(v.ecu_state, v.ecu_state)}",
+                style="red" if v.ecu_state == 5 else "green")
+    if v.fault_code:
+        head.append(f" fault {_ECU_FAULTS.get(v.fault_code, v.fault_code)}", style="bold red")
+    load = bus_load(data.monitors, data.frame_bits, data.bitrate)
+    info = Text(f"bus {data.bus}  load {load * 100:.1f} % of {data.bitrate / 1e3:g} kbit/s (worst case)")
+    if data.clock == "realtime":
+        over = sum(s.get("overruns", 0) for s in data.realtime.values())
+        late = max((s.get("max_lateness_s", 0.0) for s in data.realtime.values()), default=0.0)
+        info.append(f"  overruns {over} late {late * 1e3:.1f} ms", style="red" if over else "")
+    tr = data.history if data.history.get("t") else data.view.trace
+    ts = tr.get("t", [])
+    if data.history.get("t"):
+        t_range = (0.0, data.duration)
+        window = f"whole run, {data.duration:.2f} s"
+    else:
+        t_range = (ts[0], max(ts[-1], ts[0] + 1e-3)) if ts else (0.0, 1.0)
+        window = f"last {t_range[1] - t_range[0]:.2f} s" if ts else "no data yet"
+    x_hi = max([8.5e-3, *tr.get("x", []), *tr.get("x_ref", [])])
+    p_hi = max([1e6, *tr.get("p2", []), *tr.get("p2_ref", [])]) * 1.05
+    pos = _plot_block(f"position [mm] ({window})", [("x", v.x, "cyan"), ("x*", v.x_ref, "yellow")],
+                      [(ts, tr.get("x_ref", []), "yellow"), (ts, tr.get("x", []), "cyan")], width, 3,
+                      t_range, (0.0, x_hi), MM, "mm")
+    pres = _plot_block("chamber pressure [MPa]", [("p2", v.p2, "cyan"), ("p2*", v.p2_ref, "yellow")],
+                       [(ts, tr.get("p2_ref", []), "yellow"), (ts, tr.get("p2", []), "cyan")], width, 2,
+                       t_range, (0.0, p_hi), MPA, "MPa")
+    return Group(head, _shift_line(data), _so_far_line(data), info, *pos, *pres, messages_table(data.monitors))
+
+
+# -- run display -------------------------------------------------------------------------
+class LiveDashboard:
+    """``rich.live.Live`` refreshed from ``update(orchestrator)``; summary table at the end."""
+
+    def __init__(self, scenario, settings, console: Console | None = None, refresh_hz: float = 8.0):
+        self.scenario = scenario
+        self.console = console or Console()
+        self.refresh_s = 1.0 / refresh_hz
+        self.running = RunningFigures(scenario.shifts, scenario.duration)
+        self._bits: dict | None = None
+        self._last = -math.inf
+        self._data: DashboardData | None = None
+        self._live = None
+
+    def __rich__(self) -> RenderableType:
+        return render(self._data, self.console.width)
+
+    def __enter__(self):
+        from rich.live import Live
+
+        self._live = Live(self, console=self.console, auto_refresh=False, transient=True,
+                          vertical_overflow="crop", redirect_stdout=True, redirect_stderr=True)
+        self._live.start(refresh=True)
+        return self
+
+    def __exit__(self, *exc):
+        if self._live is not None:
+            self._live.stop()
+        return False
+
+    def update(self, orchestrator) -> None:
+        if self._bits is None and orchestrator.bench is not None:
+            self._bits = frame_bits(orchestrator.codec)
+        data = collect(orchestrator, self.running, self._bits)
+        now = time.monotonic()
+        if data is None or now - self._last < self.refresh_s:
+            return
+        self._last, self._data = now, data
+        if self._live is not None:
+            self._live.refresh()
+
+    def final(self, result) -> None:
+        print_summary(self.console, result)
 
 
 class PlainProgress:
@@ -18,7 +349,7 @@ class PlainProgress:
     def __init__(self, scenario, settings, console: Console | None = None):
         self.scenario = scenario
         self.console = console or Console()
-        self._last = 0.0
+        self._last = -math.inf
 
     def __enter__(self):
         return self
@@ -39,27 +370,125 @@ class PlainProgress:
         print_summary(self.console, result)
 
 
+def _limit(value) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def summary_table(metrics: dict, passed: bool) -> Table:
+    """The per-shift table, narrow enough for 80 columns (no padding, space separators)."""
+    table = Table(title=f"{metrics['scenario']}: {'PASS' if passed else 'FAIL'}", box=box.SIMPLE_HEAD, padding=0,
+                  show_edge=False, pad_edge=False, title_style="bold", title_justify="left")
+    for col in SUMMARY_HEADER:
+        table.add_column(col, no_wrap=True, justify="left" if col in ("#", "kind", "verdict") else "right")
+    for row in summary_rows(metrics):
+        table.add_row(*row[:-1], Text(row[-1], style="green" if row[-1] == "PASS" else "bold red"))
+    return table
+
+
 def print_summary(console: Console, result) -> None:
     metrics = result.metrics
-    table = Table(title=f"{metrics['scenario']}: {'PASS' if result.passed else 'FAIL'}  ({result.run_dir})",
-                  box=box.SIMPLE_HEAD, padding=(0, 1), pad_edge=False)
-    for col in SUMMARY_HEADER:
-        table.add_column(col)
-    for row in summary_rows(metrics):
-        table.add_row(*row)
-    console.print(table)
+    console.print(summary_table(metrics, result.passed))
     for v in metrics["verdicts"]:
-        console.print(f"  {'PASS' if v['passed'] else 'FAIL'}  {v['name']}: {v['value']} (limit {v['limit']})")
+        style = "green" if v["passed"] else "bold red"
+        console.print(Text.assemble(("  PASS" if v["passed"] else "  FAIL", style),
+                                    f"  {v['name']}: {_limit(v['value'])} (limit {_limit(v['limit'])})"))
+    console.print(f"run folder: {result.run_dir}", soft_wrap=True, highlight=False)
     if result.error:
-        console.print(f"[bold red]{result.status}: {result.error}[/]")
+        console.print(Text(f"{result.status}: {result.error}", style="bold red"))
 
 
-def make_progress(scenario, settings, enabled: bool = True):
-    return PlainProgress(scenario, settings)
+def make_progress(scenario, settings, enabled: bool = True, console: Console | None = None):
+    """The live dashboard on a terminal (unless disabled), plain progress lines otherwise."""
+    console = console or Console()
+    if enabled and console.is_terminal and not console.is_dumb_terminal:
+        return LiveDashboard(scenario, settings, console)
+    return PlainProgress(scenario, settings, console)
 
 
-def node_dashboard(node, runner, stop, duration) -> None:
+# -- one node alone (clutch-bench plant / ecu) --------------------------------------------
+@dataclass(frozen=True)
+class NodeData:
+    """One frame of the single-node dashboard."""
+
+    name: str
+    t: float
+    duration: float | None
+    stats: dict
+    monitors: dict
+    trace: dict  #: t, x, p2 sampled by the dashboard (plant only; empty otherwise)
+    state: dict  #: label -> value text
+
+
+def collect_node(node, runner, trace: dict, duration: float | None) -> NodeData:
+    """Copy what the node dashboard shows (reads only; the node keeps running)."""
+    state = {}
+    sample = getattr(node, "sample", None)
+    if sample is not None:  # the plant: its true state
+        truth = sample.truth
+        state = {"x": f"{truth.x * MM:.3f} mm", "p2": f"{truth.p2 * MPA:.2f} MPa", "i": f"{truth.i:.3f} A",
+                 "demand": f"{getattr(node, 'demand', 0.0):.3f} A",
+                 "driver": _DRIVER.get(getattr(node, "driver_state", 1), "?"),
+                 "fault": str(getattr(node, "fault", 0)),
+                 "cmd timeouts": str(getattr(node, "command_timeouts", 0))}
+    t = runner.now_ns() * 1e-9 if runner._t0 is not None else 0.0
+    return NodeData(node.NAME, t, duration, vars(runner.stats).copy(), node.monitor_snapshots(),
+                    {k: list(v) for k, v in trace.items()}, state)
+
+
+def render_node(data: NodeData, width: int = 80) -> RenderableType:
+    """The single-node dashboard (pure)."""
+    head = Text(f"clutch-bench {data.name.lower()}", style="bold")
+    head.append(f"  realtime  t={data.t:8.3f} s" + (f"/{data.duration:g} s" if data.duration else "  (Ctrl-C stops)"))
+    stats = data.stats
+    loop = Text(f"loop: {stats.get('steps', 0)} steps  overruns {stats.get('overruns', 0)}  "
+                f"max late {stats.get('max_lateness_s', 0.0) * 1e3:.2f} ms",
+                style="red" if stats.get("overruns") else "")
+    parts = [head, loop]
+    if data.state:
+        parts.append(Text("  ".join(f"{k} {v}" for k, v in data.state.items())))
+    ts = data.trace.get("t", [])
+    if ts:
+        t_range = (ts[0], max(ts[-1], ts[0] + 1e-3))
+        x_hi = max([8.5e-3, *data.trace["x"]])
+        parts += _plot_block(f"position [mm] (last {t_range[1] - t_range[0]:.1f} s)",
+                             [("x", data.trace["x"][-1], "cyan")], [(ts, data.trace["x"], "cyan")], width, 3,
+                             t_range, (0.0, x_hi), MM, "mm")
+    parts.append(messages_table(data.monitors, title="received"))
+    return Group(*parts)
+
+
+def node_dashboard(node, runner, stop, duration, console: Console | None = None) -> None:
+    """Run ``runner`` in a thread and show the node's dashboard until it ends or Ctrl-C."""
+    import collections
+
+    from rich.live import Live
+
+    console = console or Console()
+    trace = {k: collections.deque(maxlen=200) for k in ("t", "x", "p2")}
+    errors: list[BaseException] = []
+
+    def target():
+        try:
+            runner.run(stop, duration)
+        except BaseException as exc:  # re-raised on the main thread below
+            errors.append(exc)
+
+    thread = threading.Thread(target=target, name=f"{node.NAME}-realtime", daemon=True)
+    thread.start()
     try:
-        runner.run(stop, duration)
+        with Live(console=console, auto_refresh=False, transient=False) as live:
+            while thread.is_alive():
+                sample = getattr(node, "sample", None)
+                if sample is not None and runner._t0 is not None:
+                    trace["t"].append(runner.now_ns() * 1e-9)
+                    trace["x"].append(sample.truth.x)
+                    trace["p2"].append(sample.truth.p2)
+                live.update(render_node(collect_node(node, runner, trace, duration), console.width), refresh=True)
+                thread.join(0.1)
     except KeyboardInterrupt:
         pass
+    finally:
+        stop.set()
+        thread.join(5)
+    if errors and not isinstance(errors[0], KeyboardInterrupt):
+        raise errors[0]
