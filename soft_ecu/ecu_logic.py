@@ -72,6 +72,14 @@ class _ActiveShift:
         return t - self.t_start
 
 
+def shift_trajectory(command: int, T: float, x_start: float, x_open: float = 8.0e-3) -> ReferenceTrajectory:
+    """The reference the ECU follows for a request served at t = 0 (also the bench's expectation)."""
+    # The tail lets the filter settle on the final set-point before the state machine moves on.
+    profile = ShiftProfile(T=T, kind=_KIND[ShiftCommand(command)], t0=0.0, tail=SETTLE_TAIL_FRACTION * T,
+                           x_open=x_open, x_start=x_start)
+    return _reference_from(profile, x_start)
+
+
 def _reference_from(profile: ShiftProfile, x_start: float) -> ReferenceTrajectory:
     """The profile's reference with the generator at rest at ``x_start`` (the movement starts at once)."""
     t, r = profile.samples()
@@ -115,11 +123,7 @@ class ClutchEcu:
             if self.state != EcuState.FAULT:
                 self.fault = FaultCode.BAD_REQUEST
             return
-        x_start = self.hold_ref
-        # The tail lets the filter settle on the final set-point before the state machine moves on.
-        profile = ShiftProfile(T=T, kind=_KIND[command], t0=0.0, tail=SETTLE_TAIL_FRACTION * T,
-                               x_open=self.x_open, x_start=x_start)
-        self.shift = _ActiveShift(command, T, t, _reference_from(profile, x_start))
+        self.shift = _ActiveShift(command, T, t, shift_trajectory(command, T, self.hold_ref, self.x_open))
         self.state = EcuState.CLOSING if command == ShiftCommand.CLOSE else EcuState.OPENING
         self.fault = FaultCode.NONE
         self.request_id = request_id
