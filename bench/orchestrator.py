@@ -44,7 +44,8 @@ from soft_ecu.node import EcuNode
 PLANT_STATUS_PERIOD_S = 0.01
 READY_TIMEOUT_S = float(os.environ.get("CLUTCH_BENCH_READY_TIMEOUT", "180"))
 SILENCE_LIMIT_S = 0.5  #: realtime: a node with no frame for this long has fallen silent
-STARTUP_SILENCE_LIMIT_S = 5.0  #: realtime: time allowed for a node's first frame
+STARTUP_SILENCE_LIMIT_S = 5.0
+REALTIME_SWITCH_INTERVAL_S = 2e-4  #: realtime: time allowed for a node's first frame
 
 
 @dataclass
@@ -240,6 +241,8 @@ class Orchestrator:
         bench.wall_epoch = time.time()
         runners = {}
         if not self.processes:
+            # three node threads at 1 ms share one interpreter: hand the GIL over often
+            sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
             for node in self.local_nodes:
                 runner = RealtimeRunner(node, node.grid_ns * 1e-9)
                 runners[node.NAME] = runner

@@ -67,6 +67,8 @@ class NodeABC(abc.ABC):
 
     NAME: ClassVar[str]
     PHASE: ClassVar[int] = Phase.SENSE  #: lockstep phase in which this node acts
+    #: messages whose timeout is watched only once a first frame arrived (others from start())
+    WATCH_AFTER_FIRST_FRAME: ClassVar[frozenset[str]] = frozenset()
 
     def __init__(
         self,
@@ -117,8 +119,9 @@ class NodeABC(abc.ABC):
     # -- runtime ------------------------------------------------------------------------
     def start(self, now_ns: int) -> None:
         """Arm the timeout monitors of periodic messages at the node's start time."""
-        for monitor in self.monitors.values():
-            monitor.arm(now_ns)
+        for name, monitor in self.monitors.items():
+            if name not in self.WATCH_AFTER_FIRST_FRAME:
+                monitor.arm(now_ns)
         for entry in self.tx.values():
             entry.next_due_ns = now_ns
 

@@ -88,6 +88,8 @@ class PlantNode(NodeABC):
             config.check_frame_period(period)
         self.config = config
         self.plant = Plant(config, self.sensor_config)
+        self.plant.advance(self.plant.i_rest, config.h)  # load the compiled kernel now, not on the first frame
+        self.plant.reset()
         self._sim_ns = 0
         self._grid_s = self.grid_ns * 1e-9
         self.sample = _rest_sample(self.plant)

@@ -22,7 +22,7 @@ from hil_common.e2e import E2EStatus
 from hil_common.errors import ConfigError
 from hil_common.node import NodeABC, Phase
 from soft_ecu.design_model import DesignModel
-from soft_ecu.ecu_logic import E2E_ERRORS_TO_FAULT, ClutchEcu, EcuState, FaultCode
+from soft_ecu.ecu_logic import E2E_ERRORS_TO_FAULT, ClutchEcu, EcuState, FaultCode, ShiftCommand, shift_trajectory
 from soft_ecu.gains import Gains
 
 log = logging.getLogger(__name__)
@@ -43,6 +43,8 @@ class EcuNode(NodeABC):
 
     NAME = ECU
     PHASE = Phase.ACT
+    #: INIT waits for the first sensor frame; a timeout is the loss of sensors that were there
+    WATCH_AFTER_FIRST_FRAME = frozenset({"SENSOR_FRAME"})
 
     def __init__(
         self,
@@ -65,6 +67,7 @@ class EcuNode(NodeABC):
         rx = {"SENSOR_FRAME": sensor_period_s} if sensor_period_s else {}
         super().__init__(bus, codec=codec, tx_periods=tx, rx_periods=rx, timeout_factor=sensor_timeout_factor)
         self.app = ClutchEcu(design, Ts, gains=gains, computation_delay=computation_delay)
+        shift_trajectory(ShiftCommand.FULL_SHIFT, 0.5, 0.0)  # load the compiled reference generator now
         self.Ts_ns = int(round(Ts * 1e9))
         periods = [self.Ts_ns] + [e.period_ns for e in self.tx.values() if e.period_ns]
         self.grid_ns = math.gcd(*periods)
