@@ -15,7 +15,13 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/clutch-bench run
 
+# The host tier first, then the real SocketCAN tier (on the host when its kernel has vcan,
+# otherwise inside a throwaway virtual machine; tools/vcan_tier.sh says which path it took).
 test: test-host
+	$(MAKE) test-vcan
+
+test-vcan: $(STAMP)
+	bash tools/vcan_tier.sh
 
 test-host: $(STAMP)
 	$(PY) -m pytest -q

@@ -16,7 +16,9 @@ verdict of record is computed from the bus log at the end (``print_summary``).
 
 from __future__ import annotations
 
+import logging
 import math
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -131,14 +133,7 @@ def collect(orchestrator, running: RunningFigures | None = None, bits: dict | No
     view = bench.snapshot()
     if running is not None:
         running.ingest(view.trace)
-    realtime = {}
-    # The orchestrator keeps only the bench's runner as an attribute during the run (node
-    # runners are locals of _run_realtime); the full stats land in realtime_stats at the end.
-    runner = getattr(orchestrator, "_bench_runner", None)
-    if orchestrator.clock == "realtime" and runner is not None:
-        realtime["BENCH"] = vars(runner.stats).copy()
-    for name, stats in (orchestrator.realtime_stats or {}).items():
-        realtime[name] = dict(stats)
+    realtime = {name: vars(r.stats).copy() for name, r in dict(orchestrator.runners).items()}
     desc = orchestrator.settings.describe()
     return DashboardData(
         scenario=orchestrator.scenario.name, clock=orchestrator.clock, duration=orchestrator.scenario.duration,
@@ -160,20 +155,28 @@ def braille_plot(series: list[tuple[list[float], list[float], str]], width: int,
     t0, t1 = t_range
     y0, y1 = y_range
     span_t, span_y = (t1 - t0) or 1.0, (y1 - y0) or 1.0
+    def dot(c: int, r: int, style: str) -> None:
+        cells[r // 4][c // 2] |= _DOTS[c % 2][r % 4]
+        styles[r // 4][c // 2] = style
+
     for ts, ys, style in series:
-        last_row = None
+        last = None  #: (column, row) of the previous sample drawn
         for t, y in zip(ts, ys):
             c = int((t - t0) / span_t * (cols - 1) + 0.5)
-            r = int((y1 - y) / span_y * (rows - 1) + 0.5)
+            r = min(max(int((y1 - y) / span_y * (rows - 1) + 0.5), 0), rows - 1)
             if not (0 <= c < cols):
-                last_row = None
+                last = None
                 continue
-            r = min(max(r, 0), rows - 1)
-            lo, hi = (r, r) if last_row is None else (min(r, last_row), max(r, last_row))
-            for rr in range(lo, hi + 1):  # join steep steps with a vertical stroke
-                cells[rr // 4][c // 2] |= _DOTS[c % 2][rr % 4]
-                styles[rr // 4][c // 2] = style
-            last_row = r
+            if last is None or c < last[0]:
+                dot(c, r, style)
+            else:  # join to the previous sample: interpolate across columns, then a vertical stroke
+                c0, r0 = last
+                for cc in range(c0 + 1, c):
+                    dot(cc, round(r0 + (r - r0) * (cc - c0) / (c - c0)), style)
+                prev = r0 if c == c0 else round(r0 + (r - r0) * (c - 1 - c0) / (c - c0))
+                for rr in range(min(r, prev), max(r, prev) + 1):
+                    dot(c, rr, style)
+            last = (c, r)
     lines = []
     for row, srow in zip(cells, styles):
         text = Text()
@@ -320,12 +323,19 @@ class LiveDashboard:
 
         self._live = Live(self, console=self.console, auto_refresh=False, transient=True,
                           vertical_overflow="crop", redirect_stdout=True, redirect_stderr=True)
+        original = sys.stderr
         self._live.start(refresh=True)
+        # Log handlers hold the stderr of their creation time and would write straight through
+        # the live display (leaving torn frames); point them at Live's redirected stderr.
+        self._handlers = [(h, h.setStream(sys.stderr)) for h in logging.getLogger().handlers
+                          if type(h) is logging.StreamHandler and h.stream in (original, sys.__stderr__)]
         return self
 
     def __exit__(self, *exc):
         if self._live is not None:
             self._live.stop()
+        for handler, stream in getattr(self, "_handlers", []):
+            handler.setStream(stream)
         return False
 
     def update(self, orchestrator) -> None:

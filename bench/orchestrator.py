@@ -37,6 +37,7 @@ from hil_common.codec import Codec
 from hil_common.errors import BenchError, ConfigError, NodeFailure
 from hil_common.lockstep import LockstepMaster
 from hil_common.node import Phase
+from hil_common.realtime_gc import no_gc_pauses
 from plant_emulator.node import PlantNode
 from soft_ecu.design_model import DesignModel
 from soft_ecu.node import EcuNode
@@ -110,6 +111,7 @@ class Orchestrator:
         self.run_dir: Path | None = None
         self.bench: BenchNode | None = None
         self.realtime_stats = {}
+        self.runners: dict[str, RealtimeRunner] = {}
         self._buses, self._threads, self._procs = [], [], {}
         self._thread_errors: dict[str, BaseException] = {}
         self._stop = threading.Event()
@@ -125,7 +127,11 @@ class Orchestrator:
             self._buses.append(bus)
             self.bench = BenchNode(bus, self.scenario, recorder, periods=self.periods, codec=self.codec)
             self._start_nodes()
-            (self._run_lockstep if self.clock == "lockstep" else self._run_realtime)(recorder)
+            if self.clock == "lockstep":
+                self._run_lockstep(recorder)
+            else:
+                with no_gc_pauses():  # before any node thread starts: the first collection is long
+                    self._run_realtime(recorder)
         except KeyboardInterrupt:
             status, error = "interrupted", "interrupted by the user (SIGINT/SIGTERM)"
         except BenchError as exc:
@@ -239,7 +245,7 @@ class Orchestrator:
     def _run_realtime(self, recorder: Recorder) -> None:
         bench = self.bench
         bench.wall_epoch = time.time()
-        runners = {}
+        runners = self.runners = {}  #: node name -> RealtimeRunner, read by the dashboard
         if not self.processes:
             # three node threads at 1 ms share one interpreter: hand the GIL over often
             sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
@@ -250,7 +256,7 @@ class Orchestrator:
                                           name=f"{node.NAME}-realtime")
                 self._threads.append(thread)
                 thread.start()
-        runner = self._bench_runner = RealtimeRunner(bench, 1e-3)
+        runner = self._bench_runner = runners["BENCH"] = RealtimeRunner(bench, 1e-3)
         deadline = time.monotonic() + self.scenario.duration
         stop = threading.Event()
         watcher = threading.Thread(target=self._watch_realtime, args=(stop, deadline, recorder), daemon=True)
@@ -260,7 +266,7 @@ class Orchestrator:
         finally:
             stop.set()
             watcher.join(2)
-        self.realtime_stats = {name: vars(r.stats) for name, r in {**runners, "BENCH": runner}.items()}
+        self.realtime_stats = {name: vars(r.stats) for name, r in runners.items()}
         if self._watch_error is not None:
             raise self._watch_error
 

@@ -298,7 +298,24 @@ class ShiftProfile:
         """(t_k, r_k) for k = 0 .. ceil(t_end/Tr)."""
         n = int(math.ceil(self.t_end / Tr - 1e-9)) + 1
         t = np.arange(n) * Tr
-        return t, np.array([self.r(tk) for tk in t])
+        return t, self.r_array(t)
+
+    def r_array(self, t: np.ndarray) -> np.ndarray:
+        """``r`` over an array of times, element for element the same arithmetic (vectorised)."""
+        tau = (np.asarray(t, dtype=float) - self.t0) / self.T
+        if self.kind == "open":
+            moving = np.full_like(tau, self.x_open)
+        elif self.kind == "full":
+            moving = np.where(tau < 0.45, self.x_open, _closing_array(tau - 0.45, self.x_kp, self.x_e))
+        else:
+            moving = _closing_array(tau, min(self.x_kp, self.x_start), min(self.x_e, self.x_start))
+        return np.where(tau < 0.0, self.x_start, moving)
+
+
+def _closing_array(s: np.ndarray, x_kp: float, x_e: float) -> np.ndarray:
+    """``_closing`` over an array."""
+    return np.select([s < 0.25, s < 0.45, s < 0.55],
+                     [np.full_like(s, x_kp), x_kp - (x_kp - x_e) * (s - 0.25) / 0.20, x_e * (0.55 - s) / 0.10], 0.0)
 
 
 def _closing(s: float, x_kp: float, x_e: float) -> float:

@@ -15,6 +15,7 @@ import threading
 from bench.commands.common import add_scenario_arguments, bus_settings, load_scenario, positive_float, require_shared_bus
 from hil_common.bus import open_bus
 from hil_common.clock import LockstepRunner, RealtimeRunner
+from hil_common.realtime_gc import no_gc_pauses
 
 log = logging.getLogger(__name__)
 
@@ -62,12 +63,13 @@ def run(args, argv) -> int:
 def _run_realtime(node, args) -> None:
     stop = threading.Event()
     runner = RealtimeRunner(node, node.grid_ns * 1e-9)
-    if args.quiet or not sys.stdout.isatty():
-        try:
-            runner.run(stop, args.duration)
-        except KeyboardInterrupt:
-            pass
-        return
-    from bench.dashboard import node_dashboard
+    with no_gc_pauses():
+        if args.quiet or not sys.stdout.isatty():
+            try:
+                runner.run(stop, args.duration)
+            except KeyboardInterrupt:
+                pass
+            return
+        from bench.dashboard import node_dashboard
 
-    node_dashboard(node, runner, stop, args.duration)
+        node_dashboard(node, runner, stop, args.duration)

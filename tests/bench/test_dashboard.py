@@ -40,7 +40,8 @@ def rendered(renderable) -> str:
 
 
 def assert_fits(text: str, width: int = 80) -> None:
-    too_wide = [line for line in text.splitlines() if len(line) > width]
+    # The run folder's path is printed unwrapped on purpose (copy-paste); the terminal wraps it.
+    too_wide = [line for line in text.splitlines() if len(line) > width and not line.startswith("run folder:")]
     assert not too_wide, f"lines wider than {width} columns: {too_wide}"
     assert "…" not in text, f"truncated cell in:\n{text}"
 

@@ -5,7 +5,7 @@ import pytest
 from bench.metrics import evaluate
 from bench.recorder import Recorder, read_log
 
-from . import synthetic as syn
+import synthetic_logs as syn
 
 QUANT = 2.5e-7  # PLANT_TRUTH_1 / ECU_STATUS position resolution
 

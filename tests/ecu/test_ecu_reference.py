@@ -201,3 +201,13 @@ def test_stream_sampled_at_ts_equals_precomputed_reference(Ts):
         k += 1
     assert stream.advance_to(t_start + prof.t_end) == traj.sample(prof.t_end)
     assert stream.done
+
+
+@pytest.mark.parametrize("kind", ["full", "open", "close"])
+@pytest.mark.parametrize("T", [0.25, 0.7, 1.3, 2.0])
+def test_vectorised_set_point_equals_the_scalar_one(kind, T):
+    from soft_ecu.reference import ShiftProfile
+
+    profile = ShiftProfile(T=T, kind=kind, x_start=None if kind != "close" else 6e-3)
+    t, r = profile.samples()
+    assert list(r) == [profile.r(tk) for tk in t]
