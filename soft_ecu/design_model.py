@@ -21,22 +21,12 @@ from typing import Any
 
 Table = tuple[tuple[float, ...], tuple[float, ...]]
 
-_MM = 1e-3
-_MM2 = 1e-6
-
-#: MODEL.md 3.3, converted to SI (m, m^2).
-AF_TABLE: Table = (
-    tuple(v * _MM for v in (0.85, 0.90, 1.00, 1.10, 1.20, 1.30, 1.40, 1.50, 1.60)),
-    tuple(v * _MM2 for v in (0.0, 0.05, 0.25, 0.55, 0.90, 1.25, 1.58, 1.85, 2.00)),
-)
-AD_TABLE: Table = (
-    tuple(v * _MM for v in (0.0, 0.05, 0.15, 0.25, 0.35, 0.45, 0.55, 0.65, 0.70)),
-    tuple(v * _MM2 for v in (2.00, 1.95, 1.72, 1.42, 1.08, 0.73, 0.40, 0.12, 0.0)),
-)
-#: MODEL.md 3.4, converted to SI (m, N); fc = 0.8*f0.
-_F0_N = (300, 700, 1060, 1350, 1570, 1720, 1800, 1830, 1810, 1760, 1700, 1650, 1620)
-F0_TABLE: Table = (tuple(i * _MM for i in range(13)), tuple(float(f) for f in _F0_N))
-FC_TABLE: Table = (F0_TABLE[0], tuple(0.8 * f for f in F0_TABLE[1]))
+# The ECU's design model starts from the same nominal tables as the plant (MODEL.md 3.3, 3.4);
+# a production ECU team replaces them with its own identification.
+from plant_emulator.config import AD_TABLE_DEFAULT as AD_TABLE  # noqa: E402
+from plant_emulator.config import AF_TABLE_DEFAULT as AF_TABLE  # noqa: E402
+from plant_emulator.config import F0_TABLE_DEFAULT as F0_TABLE  # noqa: E402
+from plant_emulator.config import FC_TABLE_DEFAULT as FC_TABLE  # noqa: E402
 
 #: MODEL.md 3.6 line presets: name -> (l [m], beta_e [Pa]).
 LINE_PRESETS: dict[str, tuple[float, float]] = {

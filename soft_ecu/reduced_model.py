@@ -18,17 +18,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from plant_emulator.kernel import orifice_series as series_orifice_flow  # the plant's own closed form (2.6)
 from soft_ecu.design_model import DesignModel, interp_clamped
-
-
-def series_orifice_flow(K: float, R: float, delta: float) -> float:
-    """g(K, R, Delta): solution q of q = K sgn(Delta - R q) sqrt|Delta - R q| (2.6), cancellation-free."""
-    if K == 0.0 or delta == 0.0:
-        return 0.0
-    K2 = K * K
-    ad = abs(delta)
-    q = 2.0 * K2 * ad / (K2 * R + math.sqrt(K2 * K2 * R * R + 4.0 * K2 * ad))
-    return q if delta > 0 else -q
 
 
 class ReducedModel:

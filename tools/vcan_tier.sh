@@ -203,15 +203,21 @@ have qemu-system-x86_64 || give_up "qemu-system-x86_64 not found (apt-get instal
 # virtme-ng: prefer the venv's copy (vng calls its sibling virtme-* commands, so
 # the venv bin/ goes on PATH).
 VENV_BIN=$(dirname "$PY")
-if [[ ! -x "$VENV_BIN/vng" ]] && ! have vng; then
+# A copied or moved venv leaves a vng whose shebang points elsewhere: it must also run.
+if ! "$VENV_BIN/vng" --version >/dev/null 2>&1 && ! { have vng && vng --version >/dev/null 2>&1; }; then
     if [[ "$INSTALL" == 1 ]]; then
         say "pip install $VNG_SPEC into $VENV_BIN/.."
-        "$PY" -m pip install --quiet --disable-pip-version-check "$VNG_SPEC" >"$RESULTS/pip.log" 2>&1 ||
+        "$PY" -m pip install --quiet --disable-pip-version-check --force-reinstall --no-deps "$VNG_SPEC" >"$RESULTS/pip.log" 2>&1 &&
+            "$PY" -m pip install --quiet --disable-pip-version-check "$VNG_SPEC" >>"$RESULTS/pip.log" 2>&1 ||
             give_up "pip install $VNG_SPEC failed (see $RESULTS/pip.log)"
     fi
 fi
 export PATH="$VENV_BIN:$PATH"
 have vng || give_up "vng (virtme-ng) not found (pip install virtme-ng)"
+
+# numba: compile once on the host for a generic CPU; the guest uses the same cache entries.
+NUMBA_CPU_NAME=generic "$PY" "$REPO/tools/warm_numba_cache.py" >"$RESULTS/numba-warm.log" 2>&1 ||
+    say "note: warming the numba cache failed (see $RESULTS/numba-warm.log); the guest will compile"
 
 # Guest script: lives in the results dir, which the guest sees read-write.
 GUEST="$RESULTS/guest.sh"
@@ -219,7 +225,7 @@ GUEST="$RESULTS/guest.sh"
     echo '#!/bin/bash'
     echo 'set -u'
     printf 'export PATH=%q\n' "$VENV_BIN:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin"
-    printf 'export CI=%q VCAN_CHANNEL=%q PYTHONDONTWRITEBYTECODE=1 HOME=/tmp LANG=C.UTF-8\n' "$CI" "$CHANNEL"
+    printf 'export CI=%q VCAN_CHANNEL=%q PYTHONDONTWRITEBYTECODE=1 HOME=/tmp LANG=C.UTF-8 NUMBA_CPU_NAME=generic\n' "$CI" "$CHANNEL"
     printf 'CH=%q; RES=%q; REPO=%q; PY=%q\n' "$CHANNEL" "$RESULTS" "$REPO" "$PY"
     printf 'PYTEST_ARGS=('; printf ' %q' "${PYTEST_ARGS[@]}"; printf ' )\n'
     cat <<'EOF'

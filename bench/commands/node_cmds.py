@@ -8,6 +8,7 @@ Each opens the bus with kernel id filters for exactly what it consumes, then pri
 
 from __future__ import annotations
 
+import json
 import logging
 import sys
 import threading
@@ -51,13 +52,29 @@ def run(args, argv) -> int:
     try:
         node = build_node(args.role, bus, scenario, clock)
         print("READY", flush=True)
-        if clock == "lockstep":
-            LockstepRunner(node).run()
-        else:
-            _run_realtime(node, args)
+        try:
+            if clock == "lockstep":
+                LockstepRunner(node).run()
+            else:
+                _run_realtime(node, args)
+        finally:
+            print("SUMMARY " + json.dumps(node_summary(node)), flush=True)
     finally:
         bus.shutdown()
     return 0
+
+
+def node_summary(node) -> dict:
+    """What the node received, per message, and what it could not use (printed at exit)."""
+    messages = {}
+    for name, snap in node.monitor_snapshots().items():
+        entry = {"frames": snap.frames, "timeouts": snap.timeouts}
+        if snap.e2e is not None:
+            entry["e2e"] = vars(snap.e2e)
+        messages[name] = entry
+    stats = node.rx_stats
+    return {"node": node.NAME, "messages": messages, "unknown_ids": dict(stats.unknown_ids),
+            "wrong_length": dict(stats.wrong_length), "e2e_rejected": dict(stats.e2e_rejected)}
 
 
 def _run_realtime(node, args) -> None:

@@ -1,0 +1,274 @@
+"""The three nodes as separate processes on vcan0, started as a user starts them, plus interop
+with can-utils (cansend, candump) and python-can's player.
+
+Python runs about ten times slower in the tier's virtual machine: nothing here asserts on
+speed; realtime parts use slow periods and bounded waits.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from bench.metrics import decode_frames
+from bench.orchestrator import Orchestrator, RunOptions
+from bench.recorder import read_log
+from bench.scenario import load
+from hil_common.bus import embedded_settings
+from hil_common.codec import Codec
+from hil_common.contract import dbc_path
+
+pytestmark = pytest.mark.vcan
+
+CODEC = Codec()
+# Periods slow enough that a realtime plant in the (ten times slower) VM keeps up with a replay.
+SCENARIO = """
+name = "vcan-shift"
+clock = "lockstep"
+lead_in = 0.02
+[plant]
+sensor_period = 0.005
+truth_period = 0.005
+[ecu]
+Ts = 0.005
+status_period = 0.005
+[[shift]]
+command = "full"
+T = 0.5
+dwell = 0.2
+"""
+SLOW_REALTIME = """
+name = "vcan-realtime"
+clock = "realtime"
+[plant]
+sensor_period = 0.005
+truth_period = 0.01
+[ecu]
+Ts = 0.01
+status_period = 0.01
+[[shift]]
+command = "full"
+T = 0.7
+"""
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "bench.cli", *args]
+
+
+def _bus_args(channel: str) -> list[str]:
+    return ["--interface", "socketcan", "--channel", channel]
+
+
+@pytest.fixture(scope="module")
+def scenario_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("scenario") / "vcan-shift.toml"
+    path.write_text(SCENARIO)
+    return path
+
+
+@pytest.fixture(scope="module")
+def vcan_run(scenario_file, tmp_path_factory, vcan_channel) -> tuple[Path, Path]:
+    """One run of the three node processes on vcan0, captured by candump -L: (run folder, capture)."""
+    tmp = tmp_path_factory.mktemp("vcan-run")
+    dump = tmp / "candump.log"
+    with open(dump, "w") as out:
+        candump = subprocess.Popen(["candump", "-L", vcan_channel], stdout=out, stdin=subprocess.DEVNULL)
+        try:
+            _wait_listening()
+            run_dir = _run_on_vcan(scenario_file, tmp / "logs", vcan_channel)
+        finally:
+            candump.send_signal(signal.SIGINT)
+            candump.wait(30)
+    return run_dir, dump
+
+
+def _run_on_vcan(scenario_file: Path, logs: Path, channel: str) -> Path:
+    proc = subprocess.run(_cli("run", str(scenario_file), "--logs", str(logs), "--no-dashboard", *_bus_args(channel)),
+                          capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=900)
+    runs = sorted(logs.glob("*/metrics.json"))
+    assert runs, f"no run folder; exit {proc.returncode}\n{proc.stdout}\n{proc.stderr}"
+    assert proc.returncode == 0, f"{proc.stdout}\n{proc.stderr}\n{(runs[0].parent / 'summary.md').read_text()}"
+    return runs[0].parent
+
+
+def test_processes_on_vcan_give_the_same_run_as_in_process(vcan_run, scenario_file, tmp_path):
+    vcan_dir, _ = vcan_run
+    metrics = json.loads((vcan_dir / "metrics.json").read_text())
+    assert metrics["run"]["processes"] is True and metrics["run"]["bus"]["interface"] == "socketcan"
+    local = Orchestrator(load(str(scenario_file)), embedded_settings(), RunOptions(logs_dir=tmp_path / "local")).run()
+    assert local.passed and metrics["passed"]
+    assert metrics["shifts"] == json.loads(json.dumps(local.metrics["shifts"]))  # identical in lockstep
+    frames_vcan = [(f.t, f.arbitration_id, f.data) for f in read_log(vcan_dir / "bus.asc")]
+    frames_local = [(f.t, f.arbitration_id, f.data) for f in read_log(local.run_dir / "bus.asc")]
+    assert frames_vcan == frames_local
+
+
+def test_e2e_counters_are_never_frozen_on_the_wire(vcan_run):
+    _, dump = vcan_run
+    frames = list(can.io.CanutilsLogReader(str(dump)))
+    for name in ("SENSOR_FRAME", "VALVE_COMMAND"):
+        counters = [m.data[1] & 0x0F for m in frames if m.arbitration_id == CODEC[name].frame_id]
+        assert len(counters) > 50
+        assert all((b - a) % 15 == 1 for a, b in zip(counters, counters[1:])), name
+    # the capture, made by a tool no one here wrote, decodes with the project's DBC
+    decoded = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line", str(dbc_path())],
+                             stdin=open(dump), capture_output=True, text=True, timeout=300)
+    assert decoded.returncode == 0, decoded.stderr
+    lines = decoded.stdout.splitlines()
+    assert len(lines) == len(frames)
+    names = {m.name for m in CODEC.db.messages}
+    undecoded = [line for line in lines if not re.search(r" :: (\w+)\(", line)
+                 or re.search(r" :: (\w+)\(", line).group(1) not in names]
+    assert not undecoded[:5]
+    assert any(" :: SENSOR_FRAME(" in line for line in lines)
+
+
+def _wait_listening(limit_s: float = 30.0) -> None:
+    """Wait until a raw CAN socket is bound (candump's), so no frame is lost before it listens."""
+    end = time.monotonic() + limit_s
+    while time.monotonic() < end:
+        text = Path("/proc/net/can/rcvlist_all").read_text() if Path("/proc/net/can/rcvlist_all").exists() else ""
+        if "vcan" in text:
+            return
+        time.sleep(0.1)
+
+
+class _Node:
+    """A node process started as a user starts it; READY on stdout once its bus is open."""
+
+    def __init__(self, role: str, scenario: Path, channel: str, clock: str = "realtime"):
+        self.proc = subprocess.Popen(_cli(role, "--scenario", str(scenario), "--clock", clock, "--quiet",
+                                          *_bus_args(channel)), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True, stdin=subprocess.DEVNULL)
+        line = self.proc.stdout.readline()
+        assert line.strip() == "READY", f"{role}: {line!r} {self.proc.stderr.read() if self.proc.poll() is not None else ''}"
+
+    def stop(self) -> dict:
+        self.proc.send_signal(signal.SIGINT)
+        out, err = self.proc.communicate(timeout=120)
+        summary = [line for line in out.splitlines() if line.startswith("SUMMARY ")]
+        assert summary, f"no summary: {out}\n{err}"
+        return json.loads(summary[-1][len("SUMMARY "):])
+
+
+def test_shift_request_injected_with_cansend_is_served_by_the_soft_ecu(tmp_path, vcan_channel, make_bus):
+    scenario = tmp_path / "rt.toml"
+    scenario.write_text(SLOW_REALTIME)
+    plant, ecu = _Node("plant", scenario, vcan_channel), _Node("ecu", scenario, vcan_channel)
+    sniffer = make_bus(can_filters=[{"can_id": CODEC["ECU_STATUS"].frame_id, "can_mask": 0x7FF}])
+    try:
+        _wait_for_status(sniffer, lambda s: s["EcuState"] == 1, 120)  # ENGAGED
+        # FULL_SHIFT (3), request id 0x2A, T = 0.700 s = 0x02BC, little-endian
+        subprocess.run(["cansend", vcan_channel, "120#032ABC02"], check=True, timeout=30)
+        status = _wait_for_status(sniffer, lambda s: s["RequestId"] == 0x2A and s["EcuState"] in (2, 4), 120)
+        assert status["FaultCode"] == 0
+    finally:
+        ecu_summary, plant_summary = ecu.stop(), plant.stop()
+    assert ecu_summary["messages"]["SHIFT_REQUEST"]["frames"] == 1
+    assert ecu_summary["messages"]["SENSOR_FRAME"]["frames"] > 0
+    assert plant_summary["messages"]["VALVE_COMMAND"]["frames"] > 0
+
+
+def _wait_for_status(bus, predicate, limit_s: float) -> dict:
+    end = time.monotonic() + limit_s
+    mc = CODEC["ECU_STATUS"]
+    while time.monotonic() < end:
+        msg = bus.recv(timeout=1.0)
+        if msg is not None and msg.arbitration_id == mc.frame_id:
+            status = mc.decode(bytes(msg.data))
+            if predicate(status):
+                return status
+    raise AssertionError("the ECU never reported the expected state")
+
+
+def test_kernel_filters_keep_other_frames_out_of_a_node(vcan_channel, make_bus):
+    from hil_common.bus import BusSettings, open_bus
+    from plant_emulator.config import PlantConfig
+    from plant_emulator.node import PlantNode
+
+    settings = BusSettings({"interface": "socketcan", "channel": vcan_channel}, "test")
+    filtered = open_bus(settings, rx_ids=PlantNode.rx_ids())
+    unfiltered = open_bus(settings)
+    try:
+        nodes = [PlantNode(b, PlantConfig.from_preset("short-rigid")) for b in (filtered, unfiltered)]
+        sender = make_bus()
+        for frame_id in (0x7AB, CODEC["ECU_STATUS"].frame_id, 0x123):
+            sender.send(can.Message(arbitration_id=frame_id, data=b"\x00" * 8, is_extended_id=False))
+        time.sleep(0.5)
+        for node in nodes:
+            while (msg := node.bus.recv(0.2)) is not None:
+                node.handle_frame(msg, 0, 0)
+        assert sum(nodes[0].rx_stats.unknown_ids.values()) == 0  # the kernel dropped them
+        assert sum(nodes[1].rx_stats.unknown_ids.values()) == 2  # 0x7AB and 0x123 reached it
+    finally:
+        filtered.shutdown()
+        unfiltered.shutdown()
+
+
+def test_kernel_timestamps_feed_the_cycle_time_monitors(vcan_channel, make_bus):
+    from hil_common.bus import BusSettings, open_bus
+    from hil_common.clock import RealtimeRunner
+    from soft_ecu.design_model import DesignModel
+    from soft_ecu.node import EcuNode
+
+    settings = BusSettings({"interface": "socketcan", "channel": vcan_channel}, "test")
+    bus = open_bus(settings, rx_ids=EcuNode.rx_ids())
+    sniffer = make_bus(can_filters=[{"can_id": CODEC["SENSOR_FRAME"].frame_id, "can_mask": 0x7FF}])
+    sender = make_bus()
+    try:
+        ecu = EcuNode(bus, DesignModel(), 0.01, sensor_period_s=0.02)
+        stop = threading.Event()
+        runner = RealtimeRunner(ecu, 0.01)
+        thread = threading.Thread(target=runner.run, args=(stop, 3.0))
+        thread.start()
+        from hil_common.e2e import E2EConfig, E2EProtector
+
+        protector = E2EProtector(E2EConfig.of(CODEC["SENSOR_FRAME"].message))
+        for _ in range(10):
+            sig = {"ClutchPosition": 0.0, "ChamberPressure": 4e5, "SupplyPressure": 5e6, "ValveCurrent": 1.0,
+                   "SensorCounter": protector.next_counter(), "SensorCrc": 0}
+            sender.send(can.Message(arbitration_id=CODEC["SENSOR_FRAME"].frame_id, is_extended_id=False,
+                                    data=protector.protect(CODEC["SENSOR_FRAME"].encode(sig))))
+            time.sleep(0.02)
+        thread.join(30)
+        stamps = []
+        while (msg := sniffer.recv(0.2)) is not None:
+            stamps.append(int(round(msg.timestamp * 1e9)))
+        monitor = ecu.monitors["SENSOR_FRAME"]
+        assert monitor.frames == 10 and len(stamps) == 10
+        assert monitor.last_frame_ts_ns == stamps[-1]  # the kernel's timestamp of that very frame
+        assert monitor.cycle.mean == pytest.approx((stamps[-1] - stamps[0]) / 9 * 1e-9, rel=1e-9)
+    finally:
+        bus.shutdown()
+
+
+def test_bench_log_replays_through_can_player_into_a_plant(vcan_run, scenario_file, vcan_channel, make_bus):
+    run_dir, _ = vcan_run
+    log = run_dir / "bus.asc"
+    recorded, _ = decode_frames(read_log(log))
+    plant = _Node("plant", scenario_file, vcan_channel)
+    listener = make_bus(can_filters=[{"can_id": CODEC["VALVE_COMMAND"].frame_id, "can_mask": 0x7FF}])
+    try:
+        subprocess.run([sys.executable, "-m", "can.player", "-i", "socketcan", "-c", vcan_channel, str(log)],
+                       check=True, capture_output=True, timeout=600, stdin=subprocess.DEVNULL)
+        replayed = []
+        while (msg := listener.recv(1.0)) is not None:
+            replayed.append(CODEC["VALVE_COMMAND"].decode(bytes(msg.data)))
+    finally:
+        summary = plant.stop()
+    expected = recorded["VALVE_COMMAND"]
+    assert [r["CurrentDemand"] for r in replayed] == list(expected.signals["CurrentDemand"])
+    assert [r["DriverEnable"] for r in replayed] == list(expected.signals["DriverEnable"])
+    received = summary["messages"]["VALVE_COMMAND"]
+    assert received["frames"] == expected.t.size  # every replayed command reached the plant emulator
+    assert received["e2e"]["crc_errors"] == 0 and received["e2e"]["repeated"] == 0

@@ -1,0 +1,17 @@
+"""Compile the project's numba kernels into their on-disk caches.
+
+The vcan tier's virtual machine emulates a CPU other than the host's, so the host's cached
+machine code does not match it and every node process there would compile again (minutes at
+ten times slower Python). The tier runs this on the host with ``NUMBA_CPU_NAME=generic`` and
+sets the same in the guest: both then share one portable cache entry.
+"""
+
+from plant_emulator.config import PlantConfig
+from plant_emulator.plant import Plant
+from soft_ecu.ecu_logic import ShiftCommand, shift_trajectory
+
+if __name__ == "__main__":
+    plant = Plant(PlantConfig.from_preset("short-rigid"))
+    plant.advance(plant.i_rest, plant.config.h)
+    shift_trajectory(ShiftCommand.FULL_SHIFT, 0.5, 0.0)
+    print("numba caches warm")
