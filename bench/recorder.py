@@ -7,7 +7,8 @@ file keeps its frames in compressed containers and writes its header statistics 
 killed run leaves a container half written, which is why this bench logs ASC.)
 
 In lockstep the frames carry virtual time, and the header date is the virtual epoch, so a
-repeated run gives a bit-identical log.
+repeated run gives a bit-identical log. When the run ends (completed, failed or interrupted,
+but not killed) the same frames are also written as ``bus.blf``.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pathlib import Path
 import can
 
 LOG_NAME = "bus.asc"
+BLF_NAME = "bus.blf"
 LOCKSTEP_EPOCH = datetime(2000, 1, 1, tzinfo=timezone.utc)
 
 
@@ -70,8 +72,14 @@ class Recorder:
         self._file.flush()
 
     def close(self) -> None:
-        if not self._file.closed:
-            self._writer.stop()
+        """Close the ASC log and write the same frames as BLF (for tools that prefer it)."""
+        if self._file.closed:
+            return
+        self._writer.stop()
+        with can.BLFWriter(str(self.path.with_name(BLF_NAME))) as blf:
+            for f in self.frames:
+                blf.on_message_received(can.Message(timestamp=f.t, arbitration_id=f.arbitration_id, data=f.data,
+                                                    is_extended_id=False, is_rx=f.is_rx, channel=0))
 
 
 def read_log(path: Path) -> list[Frame]:

@@ -44,6 +44,12 @@ def test_lockstep_run_matches_the_offline_loop_within_1_percent(lockstep_run):
 def test_run_passes_and_writes_every_report(lockstep_run):
     assert lockstep_run.status == "completed" and lockstep_run.passed
     d = lockstep_run.run_dir
+    import can
+
+    blf = list(can.BLFReader(str(d / "bus.blf")))
+    asc = list(can.ASCReader(str(d / "bus.asc")))
+    assert len(blf) == len(asc) > 0
+    assert [(m.arbitration_id, bytes(m.data)) for m in blf] == [(m.arbitration_id, bytes(m.data)) for m in asc]
     for name in ("bus.asc", "metrics.json", "summary.md", "junit.xml", "run.json", "scenario.json",
                  "plots/shift01.png", "plots/tracking_error.png"):
         assert (d / name).is_file(), name
