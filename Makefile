@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/clutch-bench run
+	$(VENV)/bin/clutch-bench run demo --pace 1
 
 # The host tier first, then the real SocketCAN tier (on the host when its kernel has vcan,
 # otherwise inside a throwaway virtual machine; tools/vcan_tier.sh says which path it took).

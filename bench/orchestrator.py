@@ -58,6 +58,7 @@ class RunOptions:
     on_progress: Callable[["Orchestrator"], None] | None = None
     ack_timeout_s: float = 30.0
     argv: list[str] = field(default_factory=list)
+    pace: float | None = None  #: lockstep: run no faster than pace x real time (results unchanged)
 
 
 @dataclass
@@ -100,6 +101,8 @@ class Orchestrator:
         self.clock = self.options.clock or scenario.clock
         if self.clock not in ("lockstep", "realtime"):
             raise ConfigError(f"--clock: expected realtime or lockstep, got {self.clock!r}")
+        if self.options.pace is not None and not self.options.pace > 0:
+            raise ConfigError(f"--pace: expected a factor > 0, got {self.options.pace!r}")
         if self.options.real_ecu and self.clock == "lockstep":
             raise ConfigError("--real-ecu: a production ECU cannot follow the lockstep clock; use --clock realtime")
         self.processes = (not settings.is_embedded) if self.options.processes is None else self.options.processes
@@ -225,9 +228,12 @@ class Orchestrator:
                                 on_sent=lambda m: bench.log_sent(m, now["ns"]), ack_timeout_s=self.options.ack_timeout_s)
         ticks = int(math.ceil(self.scenario.duration / self.tick_s - 1e-9)) + 1
         bench.start(0)
+        wall0 = time.monotonic()
         try:
             for tick in range(ticks):
                 now["ns"] = master.tick_ns(tick)
+                if self.options.pace:
+                    _sleep_until(wall0 + now["ns"] * 1e-9 / self.options.pace)
                 bench.step(now["ns"])
                 master.advance(tick)
                 recorder.flush()
@@ -318,6 +324,12 @@ def build_ecu_node(bus, scenario: Scenario) -> EcuNode:
     design = DesignModel.from_plant_config(scenario.plant_config())
     return EcuNode(bus, design, scenario.Ts, computation_delay=bool(scenario.ecu.get("computation_delay", False)),
                    sensor_period_s=scenario.plant["sensor_period"], status_period_s=scenario.ecu["status_period"])
+
+
+def _sleep_until(deadline: float) -> None:
+    remaining = deadline - time.monotonic()
+    if remaining > 0:
+        time.sleep(remaining)
 
 
 def _gcd_s(periods: list[float]) -> float:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from bench.commands.common import add_scenario_arguments, bus_settings, load_scenario
+from bench.commands.common import add_scenario_arguments, bus_settings, load_scenario, positive_float
 from bench.orchestrator import Orchestrator, RunOptions
 
 
@@ -17,6 +17,9 @@ def add_subparsers(sub) -> None:
     p.add_argument("--logs", type=Path, default=Path("logs"), help="folder for run folders (default: ./logs)")
     p.add_argument("--real-ecu", action="store_true", help="a production ECU is on the bus: do not start the soft ECU")
     p.add_argument("--no-dashboard", action="store_true", help="plain progress lines even on a terminal")
+    p.add_argument("--pace", type=positive_float, default=None, metavar="FACTOR",
+                   help="lockstep: run no faster than FACTOR x real time, to watch the dashboard "
+                        "(the results do not change)")
     p.set_defaults(func=run)
 
 
@@ -27,7 +30,7 @@ def run(args, argv) -> int:
     settings = bus_settings(args)
     progress = make_progress(scenario, settings, enabled=not args.no_dashboard)
     options = RunOptions(clock=args.clock, logs_dir=args.logs, real_ecu=args.real_ecu,
-                         on_progress=progress.update, argv=["clutch-bench", *argv])
+                         on_progress=progress.update, argv=["clutch-bench", *argv], pace=args.pace)
     orchestrator = Orchestrator(scenario, settings, options)
     with progress:
         result = orchestrator.run()

@@ -143,3 +143,8 @@ def test_a_crashing_node_fails_the_run_naming_it_and_still_writes_the_log(tmp_pa
     assert frames and frames[-1].t >= 0.29
     assert "failed" in (result.run_dir / "summary.md").read_text()
     assert "completed" in (result.run_dir / "junit.xml").read_text()
+
+
+def test_pacing_does_not_change_the_results(tmp_path, lockstep_run):
+    paced = Orchestrator(_scenario(), embedded_settings(), RunOptions(logs_dir=tmp_path, pace=50.0)).run()
+    assert (paced.run_dir / "bus.asc").read_bytes() == (lockstep_run.run_dir / "bus.asc").read_bytes()
