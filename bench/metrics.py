@@ -24,6 +24,7 @@ from bench.indexes import shift_indexes, tracking_error
 from bench.recorder import Frame
 from bench.scenario import DURATION_FRACTION, Scenario
 from hil_common.codec import Codec
+from hil_common.contract import cycle_time_s
 from hil_common.e2e import E2EChecker, E2EConfig
 from soft_ecu.ecu_logic import ShiftCommand, shift_trajectory
 
@@ -69,7 +70,7 @@ def decode_frames(frames: Iterable[Frame], codec: Codec | None = None) -> tuple[
 
 def expected_periods(scenario: Scenario, codec: Codec) -> dict[str, float]:
     """Periods the scenario makes each periodic message run at."""
-    periods = {m.name: m.cycle_time / 1000.0 for m in codec.db.messages if m.cycle_time}
+    periods = {m.name: cycle_time_s(m) for m in codec.db.messages if m.cycle_time}
     periods.update({"SENSOR_FRAME": scenario.plant["sensor_period"], "PLANT_TRUTH_1": scenario.plant["truth_period"],
                     "PLANT_TRUTH_2": scenario.plant["truth_period"], "VALVE_COMMAND": scenario.Ts,
                     "ECU_STATUS": scenario.ecu["status_period"]})

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from cantools.database.can import Database
 
 from hil_common.contract import bitrate as dbc_bitrate
+from hil_common.contract import cycle_time_s
 from hil_common.contract import load_database
 
 
@@ -39,7 +40,7 @@ def periods_for_sampling(ts_s: float, db: Database | None = None) -> dict[str, f
     DBC cycle time.
     """
     db = db or load_database()
-    periods = {m.name: m.cycle_time / 1000.0 for m in db.messages if m.cycle_time}
+    periods = {m.name: cycle_time_s(m) for m in db.messages if m.cycle_time}
     periods["SENSOR_FRAME"] = ts_s
     periods["VALVE_COMMAND"] = ts_s
     return periods

@@ -17,7 +17,7 @@ from typing import Callable, ClassVar
 import can
 
 from hil_common.codec import Codec, MessageCodec
-from hil_common.contract import messages_received_by, messages_sent_by
+from hil_common.contract import cycle_time_s, messages_received_by, messages_sent_by
 from hil_common.e2e import E2EChecker, E2EConfig, E2EProtector, E2EStatus
 from hil_common.errors import ConfigError
 from hil_common.monitor import DEFAULT_TIMEOUT_FACTOR, MessageMonitor
@@ -94,7 +94,7 @@ class NodeABC(abc.ABC):
         _reject_unknown("tx_periods", periods, own)
         entries = {}
         for name, m in own.items():
-            period = periods.get(name, m.cycle_time / 1000.0 if m.cycle_time else None)
+            period = periods.get(name, cycle_time_s(m))
             e2e = E2EConfig.of(m)
             entries[name] = TxEntry(self.codec[name], _ns(period), E2EProtector(e2e) if e2e else None)
         return entries
@@ -104,7 +104,7 @@ class NodeABC(abc.ABC):
         _reject_unknown("rx_periods", periods, heard)
         monitors = {}
         for name, m in heard.items():
-            period = periods.get(name, m.cycle_time / 1000.0 if m.cycle_time else None)
+            period = periods.get(name, cycle_time_s(m))
             e2e = E2EConfig.of(m)
             monitors[name] = MessageMonitor(name, _ns(period), factor, E2EChecker(e2e) if e2e else None)
         return monitors

@@ -18,7 +18,7 @@ import math
 import can
 
 from hil_common.codec import Codec
-from hil_common.contract import PLANT
+from hil_common.contract import PLANT, cycle_time_s
 from hil_common.e2e import E2EStatus
 from hil_common.errors import ConfigError
 from hil_common.node import NodeABC, Phase
@@ -67,8 +67,8 @@ class PlantNode(NodeABC):
         codec: Codec | None = None,
     ):
         codec = codec or Codec()
-        sensor_period_s = sensor_period_s or codec["SENSOR_FRAME"].message.cycle_time / 1000.0
-        truth_period_s = truth_period_s or codec["PLANT_TRUTH_1"].message.cycle_time / 1000.0
+        sensor_period_s = sensor_period_s or cycle_time_s(codec["SENSOR_FRAME"].message)
+        truth_period_s = truth_period_s or cycle_time_s(codec["PLANT_TRUTH_1"].message)
         tx = {"SENSOR_FRAME": sensor_period_s, "PLANT_TRUTH_1": truth_period_s, "PLANT_TRUTH_2": truth_period_s}
         rx = {"VALVE_COMMAND": command_period_s} if command_period_s else {}
         super().__init__(bus, codec=codec, tx_periods=tx, rx_periods=rx, timeout_factor=command_timeout_factor)
