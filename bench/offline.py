@@ -111,23 +111,16 @@ def run_closed_loop(config: PlantConfig, Ts: float, requests: list[ShiftRequest]
                 req = pending.pop(0)
                 ecu.request(req.command, req.T, req.request_id)
                 starts.append((req, t))
-            s = sample.sensors if sample is not None else _rest_sensors(plant)
+            s = (sample or plant.sample()).sensors
             x_m, p2_m, ps_m = quantise(s.x, s.p2, s.ps, s.i) if quantise else (s.x, s.p2, s.ps)
             i_cmd, driver_on = ecu.sample(t, x_m, p2_m, ps_m), ecu.driver_enable
             ctl_t.append(t)
             ctl_sat.append(ecu.saturated)
         if k % per_record == 0:
-            truth = sample.truth if sample is not None else plant.truth()
+            truth = (sample or plant.sample()).truth
             rec.add(t, truth, ecu, i_cmd)
     trace = rec.finish(np.array(ctl_t), np.array(ctl_sat, dtype=bool))
     return _evaluate(trace, starts)
-
-
-def _rest_sensors(plant: Plant):
-    from plant_emulator.sensors import Measured
-
-    truth = plant.truth()
-    return Measured(truth.x, truth.p2, plant.config.ps, truth.i)
 
 
 class _Recorder:

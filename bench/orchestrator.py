@@ -30,6 +30,7 @@ from typing import Callable
 from bench.bench_node import BenchNode
 from bench.metrics import evaluate, expected_periods
 from bench.recorder import Recorder
+from bench.report import write_report
 from bench.scenario import Scenario
 from hil_common.bus import BusSettings, open_bus
 from hil_common.clock import LockstepRunner, RealtimeRunner
@@ -148,8 +149,6 @@ class Orchestrator:
                           "realtime": self.realtime_stats, "tick_s": self.tick_s}
         if status != "completed":
             metrics["passed"] = False
-        from bench.report import write_report
-
         write_report(self.run_dir, metrics, recorder.frames)
         return RunResult(self.run_dir, metrics, status, error)
 

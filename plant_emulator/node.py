@@ -24,7 +24,7 @@ from hil_common.errors import ConfigError
 from hil_common.node import NodeABC, Phase
 from plant_emulator.config import PlantConfig
 from plant_emulator.plant import Mode, Plant, PlantSample
-from plant_emulator.sensors import Measured, SensorConfig
+from plant_emulator.sensors import SensorConfig
 
 log = logging.getLogger(__name__)
 
@@ -92,7 +92,7 @@ class PlantNode(NodeABC):
         self.plant.reset()
         self._sim_ns = 0
         self._grid_s = self.grid_ns * 1e-9
-        self.sample = _rest_sample(self.plant)
+        self.sample: PlantSample = self.plant.sample()
 
     @property
     def driver_on(self) -> bool:
@@ -210,8 +210,3 @@ def _grid_ns(grid_s: float | None, periods: list[float]) -> int:
         return int(round(grid_s * 1e9))
     ns = [int(round(p * 1e9)) for p in periods]
     return math.gcd(*ns)
-
-
-def _rest_sample(plant: Plant) -> PlantSample:
-    truth = plant.truth()
-    return PlantSample(plant.t, Measured(truth.x, truth.p2, plant.config.ps, truth.i), truth)

@@ -130,6 +130,11 @@ class Plant:
         o = self._out
         return Truth(o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7], o[8], _MODES[o[9]])
 
+    def sample(self) -> PlantSample:
+        """The sample now, without advancing (ideal sensors: the sensor models act in ``advance``)."""
+        truth = self.truth()
+        return PlantSample(self.t, Measured(truth.x, truth.p2, self._ps, truth.i), truth)
+
     @property
     def supply_pressure(self) -> float:
         """Supply pressure in use now [Pa] (``config.ps`` unless changed by a fault)."""

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from bench.commands.common import add_scenario_arguments, bus_settings, load_scenario, positive_float

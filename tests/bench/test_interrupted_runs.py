@@ -1,7 +1,6 @@
 """A run killed mid-way leaves a readable log of everything up to the end."""
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -79,7 +78,8 @@ def test_sigint_and_sigterm_end_the_run_cleanly_with_report(tmp_path, sig):
     proc, logs = _start(tmp_path)
     log = _wait_for_log(logs, 3000, proc)
     proc.send_signal(sig)
-    assert proc.wait(60) == 1  # a run that did not complete does not pass
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err.decode()  # a run that did not complete does not pass
     text = log.read_text()
     assert text.rstrip().endswith("End TriggerBlock")
     assert _decode_all(log) >= 3000

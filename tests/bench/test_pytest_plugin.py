@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from importlib.metadata import entry_points
 
-import pytest
 
 # pytester's inline runs drop the modules they imported afterwards, and numpy cannot be
 # imported twice in one process: import the bench (numpy, matplotlib, numba) here, once.
