@@ -272,3 +272,21 @@ def test_bench_log_replays_through_can_player_into_a_plant(vcan_run, scenario_fi
     received = summary["messages"]["VALVE_COMMAND"]
     assert received["frames"] == expected.t.size  # every replayed command reached the plant emulator
     assert received["e2e"]["crc_errors"] == 0 and received["e2e"]["repeated"] == 0
+
+
+def test_realtime_run_with_node_processes_on_vcan(tmp_path, vcan_channel):
+    """The realtime path on a shared bus: node processes on the wall clock, judged from the bus.
+    (Figures are not asserted: the VM runs Python ten times slower than real hardware would.)"""
+    scenario = tmp_path / "rt.toml"
+    scenario.write_text(SLOW_REALTIME)
+    logs = tmp_path / "logs"
+    proc = subprocess.run(_cli("run", str(scenario), "--logs", str(logs), "--no-dashboard", *_bus_args(vcan_channel)),
+                          capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=900)
+    metrics_files = sorted(logs.glob("*/metrics.json"))
+    assert metrics_files, proc.stderr
+    metrics = json.loads(metrics_files[0].read_text())
+    assert metrics["run"]["status"] == "completed", metrics["run"]
+    assert metrics["run"]["clock"] == "realtime" and metrics["run"]["processes"] is True
+    assert metrics["messages"]["SENSOR_FRAME"]["frames"] > 50 and metrics["messages"]["ECU_STATUS"]["frames"] > 20
+    assert len(metrics["shifts"]) == 1 and metrics["shifts"][0]["opening_time"] is not None
+    assert proc.returncode == (0 if metrics["passed"] else 1)
