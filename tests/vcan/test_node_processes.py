@@ -276,7 +276,11 @@ def test_bench_log_replays_through_can_player_into_a_plant(vcan_run, scenario_fi
 
 def test_realtime_run_with_node_processes_on_vcan(tmp_path, vcan_channel):
     """The realtime path on a shared bus: node processes on the wall clock, judged from the bus.
-    (Figures are not asserted: the VM runs Python ten times slower than real hardware would.)"""
+
+    Nothing about the shift's figures is asserted: the VM runs Python ten times slower, so the
+    soft ECU may well fault on a sensor timeout there. What must hold is the machinery: the
+    processes start, frames flow both ways, the request reaches the ECU, the run completes and
+    its exit status matches its verdict."""
     scenario = tmp_path / "rt.toml"
     scenario.write_text(SLOW_REALTIME)
     logs = tmp_path / "logs"
@@ -288,5 +292,6 @@ def test_realtime_run_with_node_processes_on_vcan(tmp_path, vcan_channel):
     assert metrics["run"]["status"] == "completed", metrics["run"]
     assert metrics["run"]["clock"] == "realtime" and metrics["run"]["processes"] is True
     assert metrics["messages"]["SENSOR_FRAME"]["frames"] > 50 and metrics["messages"]["ECU_STATUS"]["frames"] > 20
-    assert len(metrics["shifts"]) == 1 and metrics["shifts"][0]["opening_time"] is not None
-    assert proc.returncode == (0 if metrics["passed"] else 1)
+    assert metrics["messages"]["VALVE_COMMAND"]["frames"] > 20
+    assert len(metrics["shifts"]) == 1 and metrics["ecu_events"]  # the request went out; the ECU reported
+    assert proc.returncode == (0 if metrics["passed"] else 1), proc.stderr
