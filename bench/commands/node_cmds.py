@@ -51,9 +51,9 @@ def run(args, argv) -> int:
     bus = open_bus(settings, rx_ids=node_class.rx_ids())
     try:
         node = build_node(args.role, bus, scenario, clock)
-        print("READY", flush=True)
         try:
             if clock == "lockstep":
+                print("READY", flush=True)
                 LockstepRunner(node).run()
             else:
                 _run_realtime(node, args)
@@ -81,6 +81,7 @@ def _run_realtime(node, args) -> None:
     stop = threading.Event()
     runner = RealtimeRunner(node, node.grid_ns * 1e-9)
     with no_gc_pauses():
+        print("READY", flush=True)  # only now: the first full collection stalls, and frames pile up
         if args.quiet or not sys.stdout.isatty():
             try:
                 runner.run(stop, args.duration)
