@@ -15,7 +15,8 @@ import threading
 
 from bench.commands.common import add_scenario_arguments, bus_settings, load_scenario, positive_float, require_shared_bus
 from hil_common.bus import open_bus
-from hil_common.clock import LockstepRunner, RealtimeRunner
+from hil_common.clock import SYNC_MESSAGE, LockstepRunner, RealtimeRunner
+from hil_common.codec import Codec
 from hil_common.realtime_gc import no_gc_pauses
 
 log = logging.getLogger(__name__)
@@ -48,7 +49,10 @@ def run(args, argv) -> int:
     require_shared_bus(settings, args.role)
     clock = args.clock or scenario.clock
     node_class = PlantNode if args.role == "plant" else EcuNode
-    bus = open_bus(settings, rx_ids=node_class.rx_ids())
+    rx_ids = node_class.rx_ids()
+    if clock == "realtime":  # the lockstep sync is not consumed on the wall clock: keep it out in the kernel
+        rx_ids.remove(Codec()[SYNC_MESSAGE].frame_id)
+    bus = open_bus(settings, rx_ids=rx_ids)
     try:
         node = build_node(args.role, bus, scenario, clock)
         try:
