@@ -164,8 +164,8 @@ class _Node:
 def test_shift_request_injected_with_cansend_is_served_by_the_soft_ecu(tmp_path, vcan_channel, make_bus):
     scenario = tmp_path / "rt.toml"
     scenario.write_text(SLOW_REALTIME)
+    sniffer = make_bus(can_filters=[{"can_id": CODEC["ECU_STATUS"].frame_id, "can_mask": 0x7FF, "extended": False}])
     plant, ecu = _Node("plant", scenario, vcan_channel), _Node("ecu", scenario, vcan_channel)
-    sniffer = make_bus(can_filters=[{"can_id": CODEC["ECU_STATUS"].frame_id, "can_mask": 0x7FF}])
     try:
         _wait_for_status(sniffer, lambda s: s["EcuState"] == 1, 120)  # ENGAGED
         # FULL_SHIFT (3), request id 0x2A, T = 0.700 s = 0x02BC, little-endian
@@ -223,7 +223,7 @@ def test_kernel_timestamps_feed_the_cycle_time_monitors(vcan_channel, make_bus):
 
     settings = BusSettings({"interface": "socketcan", "channel": vcan_channel}, "test")
     bus = open_bus(settings, rx_ids=EcuNode.rx_ids())
-    sniffer = make_bus(can_filters=[{"can_id": CODEC["SENSOR_FRAME"].frame_id, "can_mask": 0x7FF}])
+    sniffer = make_bus(can_filters=[{"can_id": CODEC["SENSOR_FRAME"].frame_id, "can_mask": 0x7FF, "extended": False}])
     sender = make_bus()
     try:
         ecu = EcuNode(bus, DesignModel(), 0.01, sensor_period_s=0.02)
@@ -256,13 +256,17 @@ def test_bench_log_replays_through_can_player_into_a_plant(vcan_run, scenario_fi
     run_dir, _ = vcan_run
     log = run_dir / "bus.asc"
     recorded, _ = decode_frames(read_log(log))
+    command_id = CODEC["VALVE_COMMAND"].frame_id
+    # Opened before the plant starts: python-can binds a socket before it sets its filters, so
+    # a frame sent in between would pass unfiltered.
+    listener = make_bus(can_filters=[{"can_id": command_id, "can_mask": 0x7FF, "extended": False}])
     plant = _Node("plant", scenario_file, vcan_channel)
-    listener = make_bus(can_filters=[{"can_id": CODEC["VALVE_COMMAND"].frame_id, "can_mask": 0x7FF}])
     try:
         subprocess.run([sys.executable, "-m", "can.player", "-i", "socketcan", "-c", vcan_channel, str(log)],
                        check=True, capture_output=True, timeout=600, stdin=subprocess.DEVNULL)
         replayed = []
         while (msg := listener.recv(1.0)) is not None:
+            assert msg.arbitration_id == command_id and not msg.is_extended_id
             replayed.append(CODEC["VALVE_COMMAND"].decode(bytes(msg.data)))
     finally:
         summary = plant.stop()
