@@ -61,7 +61,6 @@ class BenchNode(NodeABC):
         self.scenario = scenario
         self.recorder = recorder
         self.events = self._schedule(scenario, codec)
-        self.sent_labels: list[tuple[float, str]] = []
         self.lock = threading.Lock()
         self.view = LiveView(trace={k: collections.deque(maxlen=TRACE_POINTS) for k in ("t", "x", "x_ref", "p2", "p2_ref")})
         self.tx_listeners.append(self._log_own)
@@ -93,7 +92,6 @@ class BenchNode(NodeABC):
         while self.events and self.events[0].t <= t + 1e-12:
             event = self.events.pop(0)
             self.send(event.message, event.signals, now_ns)
-            self.sent_labels.append((t, event.label))
             if event.message == "SHIFT_REQUEST":
                 with self.lock:
                     self.view.shift_index += 1
@@ -135,10 +133,6 @@ class BenchNode(NodeABC):
     def log_sent(self, msg: can.Message, now_ns: int) -> None:
         """Record a frame the orchestrator sent on the bench's behalf (the lockstep sync)."""
         self._log_own(msg, now_ns)
-
-    @property
-    def done_sending(self) -> bool:
-        return not self.events
 
     def snapshot(self) -> LiveView:
         with self.lock:

@@ -15,7 +15,6 @@ DBC_FILE = "clutch.dbc"
 BENCH = "BENCH"
 ECU = "ECU"
 PLANT = "PLANT"
-NODES = (BENCH, ECU, PLANT)
 
 
 def dbc_path() -> resources.abc.Traversable:
@@ -42,11 +41,6 @@ def attribute(message: Message, name: str, default=None, db: Database | None = N
     if definition is not None and definition.default_value is not None:
         return definition.default_value
     return default
-
-
-def is_periodic(message: Message) -> bool:
-    """True for messages with a ``GenMsgCycleTime`` (sent every cycle)."""
-    return bool(message.cycle_time)
 
 
 def cycle_time_s(message: Message) -> float | None:
