@@ -159,7 +159,8 @@ def _usable(records: list[log_formats.Record], path: Path, channel: str | None,
         elif r.msg.is_extended_id and not extended_ids:
             counts["extended_ids"][f"0x{r.msg.arbitration_id:08x}"] += 1
         else:
-            frames.append(Frame(r.t, r.msg.arbitration_id, bytes(r.msg.data), bool(r.msg.is_rx)))
+            frames.append(Frame(r.t, r.msg.arbitration_id, bytes(r.msg.data), bool(r.msg.is_rx),
+                                bool(r.msg.is_extended_id), bool(r.msg.is_fd), bool(r.msg.bitrate_switch)))
     counts["other_channels"] = dict(counts["other_channels"])
     counts["extended_ids"] = dict(counts["extended_ids"])
     return frames, chosen, counts
@@ -210,5 +211,5 @@ def lockstep_times(frames: list[Frame], codec=None) -> list[Frame] | None:
             now = ticks[j][1]
             j += 1
         t = ticks[j][1] if f.arbitration_id in bench_ids and j < len(ticks) else now
-        out.append(Frame(t, f.arbitration_id, f.data, f.is_rx))
+        out.append(replace(f, t=t))
     return out

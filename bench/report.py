@@ -69,7 +69,8 @@ def remove_outputs(run_dir: Path) -> None:
 
 
 def rebuild_report(run_dir: Path | None = None, *, log: Path | None = None, scenario: str | None = None,
-                   out: Path | None = None, log_channel: str | None = None, time_base: str = "auto") -> dict:
+                   out: Path | None = None, log_channel: str | None = None, time_base: str = "auto",
+                   catalogue: dict | None = None) -> dict:
     """Recompute metrics and reports from a bus log alone.
 
     Args:
@@ -82,6 +83,8 @@ def rebuild_report(run_dir: Path | None = None, *, log: Path | None = None, scen
         out: where the report goes; default the run folder, or ``<log>-report`` beside the log.
         log_channel: the log's channel that is the bench's bus (a log with several channels).
         time_base: "auto" (virtual time from a lockstep log's sync frames) or "log".
+        catalogue: ``{"dbc": ..., "mapping": ...}`` to decode the log with instead of the catalogue
+            the scenario names (``report --dbc/--mapping``).
 
     Raises:
         ConfigError: the folder, the scenario or the log cannot be used at all (missing,
@@ -95,11 +98,12 @@ def rebuild_report(run_dir: Path | None = None, *, log: Path | None = None, scen
         run_dir = Path(run_dir)
         if not run_dir.is_dir():
             raise ConfigError(must_be("RUN_DIR", "a run folder", str(run_dir)))
-    the_scenario = report_scenario(run_dir, scenario)
-    source = read_source(run_dir, log, log_channel=log_channel, time_base=time_base)
+    the_scenario = report_scenario(run_dir, scenario, catalogue)
+    source = read_source(run_dir, log, log_channel=log_channel, time_base=time_base, scenario=the_scenario)
     out = check_output_folder(Path(out) if out is not None else run_dir if run_dir is not None
                               else default_out(Path(log), "report"), "--out")
-    metrics = evaluate(source.frames, the_scenario)
+    bus = _lenient_json(run_dir / "run.json").get("bus") if run_dir is not None else None
+    metrics = evaluate(source.frames, the_scenario, bus=bus if isinstance(bus, dict) else None)
     metrics["log"] = {**source.as_dict(), "absent_messages": absent_messages(metrics)}
     metrics["run"] = _run_status(run_dir, source) if run_dir is not None else _log_status(source)
     if metrics["run"]["status"] != "completed":
@@ -110,13 +114,21 @@ def rebuild_report(run_dir: Path | None = None, *, log: Path | None = None, scen
 
 
 def read_source(run_dir: Path | None, log: Path | None, *, log_channel: str | None = None,
-                time_base: str = "auto") -> BusLog:
-    """The frames a report (or an export) is made from: ``log`` if given, else the run folder's log."""
-    from hil_common.codec import Codec
+                time_base: str = "auto", scenario: Scenario | None = None, messages=None) -> BusLog:
+    """The frames a report (or an export) is made from: ``log`` if given, else the run folder's log.
 
+    29-bit frames of a foreign log are used when the scenario's catalogue (default: the
+    project's) has 29-bit messages; otherwise they are counted as not used.
+    """
     if log is None:
         return read_run_log(run_dir, time_base=time_base)
-    extended = any(m.is_extended_frame for m in Codec().db.messages)
+    if messages is None and scenario is not None:
+        messages = scenario.mapping.catalogue.messages
+    if messages is None:
+        from hil_common.codec import Codec
+
+        messages = Codec().db.messages
+    extended = any(m.is_extended_frame for m in messages)
     return read_log(Path(log), channel=log_channel, extended_ids=extended, time_base=time_base)
 
 
@@ -125,16 +137,18 @@ def default_out(log: Path, kind: str) -> Path:
     return log.with_name(f"{log.stem}-{kind}")
 
 
-def report_scenario(run_dir: Path | None, scenario: str | None) -> Scenario:
-    """The scenario given (name, TOML or ``.json``), else the run folder's ``scenario.json``."""
+def report_scenario(run_dir: Path | None, scenario: str | None, catalogue: dict | None = None) -> Scenario:
+    """The scenario given (name, TOML or ``.json``), else the run folder's ``scenario.json``;
+    with ``catalogue`` (``--dbc/--mapping``) as its [catalogue] table."""
+    replace = {"catalogue": catalogue} if catalogue else None
     if scenario is None:
         if run_dir is None:
             raise ConfigError("`--scenario` is needed with --log: the scenario that was run (a built-in name, a TOML "
                               "file or a run folder's scenario.json)")
-        return load_run_scenario(run_dir)
+        return load_run_scenario(run_dir, catalogue)
     if str(scenario).lower().endswith(".json"):
-        return load_json(scenario, "--scenario")
-    return load(scenario)
+        return load_json(scenario, "--scenario", replace=replace)
+    return load(scenario, replace=replace)
 
 
 def absent_messages(metrics: dict) -> list[str]:
@@ -181,9 +195,12 @@ def _lenient_json(path: Path) -> dict:
     return data if isinstance(data, dict) else {}
 
 
-def load_run_scenario(run_dir: Path) -> Scenario:
-    """The resolved scenario a run folder holds; ConfigError naming ``scenario.json`` when it is bad."""
-    return load_json(Path(run_dir) / "scenario.json", "scenario.json")
+def load_run_scenario(run_dir: Path, catalogue: dict | None = None) -> Scenario:
+    """The resolved scenario a run folder holds (with ``catalogue`` as its [catalogue] table when
+    given); ConfigError naming ``scenario.json`` when it is bad. The catalogue and mapping are
+    validated before anything is written."""
+    return load_json(Path(run_dir) / "scenario.json", "scenario.json", replace={"catalogue": catalogue}
+                     if catalogue else None)
 
 
 def _json_default(value):
@@ -201,16 +218,32 @@ def _fmt(value, scale=1.0, digits=3, unit=""):
     return f"{value * scale:.{digits}f}{unit}"
 
 
+NOT_AVAILABLE = "n/a"
+
+
+def _figure(shift: dict, key: str, scale: float = 1.0, digits: int = 3) -> str:
+    """A shift's figure, or n/a when the ECU's catalogue does not carry what it needs."""
+    if key in shift.get("not_available", {}):
+        return NOT_AVAILABLE
+    return _fmt(shift.get(key), scale, digits)
+
+
 def summary_rows(metrics: dict) -> list[list[str]]:
     """One row per shift: the table a person reads (also used by the terminal summary)."""
     rows = []
     for s in metrics["shifts"]:
-        rows.append([str(s["index"] + 1), s["kind"], _fmt(s["T"], 1, 2), _fmt(s.get("rms_error"), MM),
-                     _fmt(s.get("max_error"), MM), _fmt(s.get("rms_error_vs_expected"), MM),
-                     _fmt(s.get("rms_pressure_error"), MPA, 2), _fmt(s.get("opening_time")),
+        rows.append([str(s["index"] + 1), s["kind"], _fmt(s["T"], 1, 2), _figure(s, "rms_error", MM),
+                     _figure(s, "max_error", MM), _figure(s, "rms_error_vs_expected", MM),
+                     _figure(s, "rms_pressure_error", MPA, 2), _fmt(s.get("opening_time")),
                      _fmt(s.get("closing_time")), _fmt(s.get("traction_interruption")),
                      "PASS" if s["passed"] else "FAIL"])
     return rows
+
+
+def _result(verdict: dict) -> str:
+    if verdict["passed"] is None:
+        return f"{NOT_AVAILABLE} ({verdict.get('reason', 'not judged')})"
+    return "PASS" if verdict["passed"] else "FAIL"
 
 
 SUMMARY_HEADER = ["#", "kind", "T s", "rms mm", "max mm", "vs exp", "p2 MPa", "open s", "close s", "TI s",
@@ -234,6 +267,11 @@ def summary_markdown(metrics: dict) -> str:
         lines.append(f"- log: incomplete ({log.get('problem')}); the figures are over the frames up to "
                      + ("the start" if until is None else f"t = {until:.6f} s"))
     lines.append(f"- clock: {run.get('clock', 'unknown')}" + (f"; bus: {run['bus']}" if run.get("bus") else ""))
+    catalogue = metrics.get("catalogue")
+    if catalogue:
+        lines.append(f"- catalogue: {catalogue['catalogue']} (mapping {catalogue['mapping']})")
+        for quantity, reason in catalogue.get("not_available", {}).items():
+            lines.append(f"- not available: {reason}; the figures and verdicts that need {quantity} are n/a")
     lines.append(f"- frames: {metrics['frames']}; time {metrics['t_start']:.3f} .. {metrics['t_end']:.3f} s")
     lines.append(f"- frames not used: {not_used_text(metrics)}")
     if log.get("events"):
@@ -248,10 +286,9 @@ def summary_markdown(metrics: dict) -> str:
     for s in metrics["shifts"]:
         for v in s["verdicts"]:
             lines.append(f"| shift {s['index'] + 1} {v['name']} | {_fmt_any(v['value'])} | {_fmt_any(v['limit'])} | "
-                         f"{'PASS' if v['passed'] else 'FAIL'} |")
+                         f"{_result(v)} |")
     for v in metrics["verdicts"]:
-        lines.append(f"| run {v['name']} | {_fmt_any(v['value'])} | {_fmt_any(v['limit'])} | "
-                     f"{'PASS' if v['passed'] else 'FAIL'} |")
+        lines.append(f"| run {v['name']} | {_fmt_any(v['value'])} | {_fmt_any(v['limit'])} | {_result(v)} |")
     lines += ["", "## Messages", "", "| message | frames | rate [Hz] | cycle mean [ms] | jitter std [ms] | "
               "max [ms] | timeouts | E2E errors (crc/rep/jump) |", "|---|---|---|---|---|---|---|---|"]
     for name, m in metrics["messages"].items():
@@ -259,6 +296,7 @@ def summary_markdown(metrics: dict) -> str:
         e2e_text = f"{e2e['errors']} ({e2e['crc_errors']}/{e2e['repeated']}/{e2e['jumps']})" if e2e else "-"
         lines.append(f"| {name} | {m['frames']} | {m['rate_hz']:.1f} | {_fmt(m['cycle_mean_s'], 1e3)} | "
                      f"{_fmt(m['cycle_std_s'], 1e3)} | {_fmt(m['cycle_max_s'], 1e3)} | {m['timeouts']} | {e2e_text} |")
+    lines += bus_load_lines(metrics.get("bus_load"))
     if metrics["ecu_events"]:
         lines += ["", "## ECU state changes", ""]
         lines += [f"- {e['t']:.4f} s: {e['state']} (fault {e['fault']})" for e in metrics["ecu_events"]]
@@ -299,6 +337,19 @@ def not_used_text(metrics: dict) -> str:
     return "; ".join(parts) or "none"
 
 
+def bus_load_lines(load: dict | None) -> list[str]:
+    """The bus-load section of summary.md: total and per message, and whether it was checked."""
+    if not load:
+        return []
+    data = f", data phase {load['data_bitrate'] / 1e6:g} Mbit/s" if load.get("data_bitrate") else ""
+    lines = ["", "## Bus load", "", f"{load['total']:.1%} of the bus{data}: {load['note']}.", "",
+             "| message | period [ms] | bits (worst case) | frame | load |", "|---|---|---|---|---|"]
+    for name, m in sorted(load["messages"].items(), key=lambda kv: -kv[1]["load"]):
+        frame = ("FD" + (" BRS" if m.get("data_bits") else "")) if m.get("fd") else "classic"
+        lines.append(f"| {name} | {m['period_s'] * 1e3:g} | {m['bits']} | {frame} | {m['load']:.2%} |")
+    return lines
+
+
 def _fmt_any(value):
     if isinstance(value, float):
         return f"{value:.6g}"
@@ -324,6 +375,7 @@ def junit_xml(metrics: dict) -> bytes:
         kind = "error" if status in NOT_A_VERDICT else "failure"
         cases.append(("run", {"name": "completed", "passed": False, "value": status, "limit": "completed",
                               "message": f"{status}: {run.get('error')}"}, kind))
+    cases = [(c, v, "skipped" if v["passed"] is None else kind) for c, v, kind in cases]
     failed = [kind for _, v, kind in cases if not v["passed"]]
     suite = ET.Element("testsuite", name=f"clutch-bench.{metrics['scenario']}", tests=str(len(cases)),
                        failures=str(failed.count("failure")), errors=str(failed.count("error")),
@@ -332,59 +384,77 @@ def junit_xml(metrics: dict) -> bytes:
         case = ET.SubElement(suite, "testcase", classname=classname, name=v["name"])
         if not v["passed"]:
             text = v.get("message") or f"value {_fmt_any(v['value'])} exceeds limit {_fmt_any(v['limit'])}"
-            if kind == "skipped":
+            if v["passed"] is None:
+                text = f"not available: {v.get('reason', 'not judged')}"
+            elif kind == "skipped":
                 text = f"not judged (run {status}): {text}"
             ET.SubElement(case, kind, message=text).text = text
     return ET.tostring(ET.ElementTree(suite).getroot(), encoding="utf-8", xml_declaration=True)
 
 
 # -- plots -----------------------------------------------------------------------------
+def mapping_of(metrics: dict):
+    """The mapping the metrics were decoded with (their ``catalogue`` entry); the project's without one."""
+    from hil_common.mapping import load_mapping, project_mapping
+
+    catalogue = metrics.get("catalogue")
+    project = project_mapping()
+    if not catalogue or (Path(catalogue["mapping"]) == project.path and Path(catalogue["catalogue"]) ==
+                         project.catalogue.ecu.path):
+        return project
+    return load_mapping(catalogue["mapping"], catalogue["catalogue"])
+
+
 def write_plots(run_dir: Path, metrics: dict, frames: list[Frame]) -> list[Path]:
-    """Position vs reference, pressure vs reference, valve current per shift; tracking error."""
+    """Position vs reference, pressure vs reference, valve current per shift; tracking error.
+
+    A reference the ECU's catalogue does not carry is not drawn (the legend says so).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    series, _ = decode_frames(frames)
-    truth, truth2, status = series.get("PLANT_TRUTH_1"), series.get("PLANT_TRUTH_2"), series.get("ECU_STATUS")
-    if truth is None or status is None:
+    decoded = decode_frames(frames, mapping=mapping_of(metrics))
+    truth, x_ref = decoded.quantity("true_position"), decoded.quantity("position_ref")
+    p2, p1, p2_ref = (decoded.quantity(q) for q in ("true_chamber_pressure", "line_pressure", "pressure_ref"))
+    coil = decoded.quantity("true_coil_current")
+    if truth is None:
         return []
+    absent = metrics.get("catalogue", {}).get("absent", [])
     plot_dir = Path(run_dir) / "plots"
     plot_dir.mkdir(exist_ok=True)
-    t = truth.t - metrics["t_start"]
-    ts = status.t - metrics["t_start"]
+    t0_log = metrics["t_start"]
     paths = []
     for s in metrics["shifts"]:
-        t0 = s["t_request"] - metrics["t_start"]
+        t0 = s["t_request"] - t0_log
         t1 = t0 + (1.3 if s["kind"] == "full" else 0.75) * s["T"]
-        sel, sels = (t >= t0 - 0.02) & (t <= t1), (ts >= t0 - 0.02) & (ts <= t1)
         fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
-        ax[0].plot(t[sel], truth.signals["TruePosition"][sel] * MM, label="x")
-        ax[0].step(ts[sels], status.signals["PositionRef"][sels] * MM, where="post", label="x* (ECU)")
+        _curve(ax[0], truth, t0_log, t0, t1, MM, "x")
+        _curve(ax[0], x_ref, t0_log, t0, t1, MM, "x* (ECU)", step=True, absent="position_ref" in absent)
         ax[0].set_ylabel("position [mm]")
-        ax[1].plot(t[sel], truth.signals["TrueChamberPressure"][sel] * MPA, label="p2")
-        ax[1].plot(t[sel], truth.signals["LinePressure"][sel] * MPA, label="p1", alpha=0.6)
-        ax[1].step(ts[sels], status.signals["PressureRef"][sels] * MPA, where="post", label="p2* (ECU)")
+        _curve(ax[1], p2, t0_log, t0, t1, MPA, "p2")
+        _curve(ax[1], p1, t0_log, t0, t1, MPA, "p1", alpha=0.6)
+        _curve(ax[1], p2_ref, t0_log, t0, t1, MPA, "p2* (ECU)", step=True, absent="pressure_ref" in absent)
         ax[1].set_ylabel("pressure [MPa]")
-        if truth2 is not None:
-            t2 = truth2.t - metrics["t_start"]
-            sel2 = (t2 >= t0 - 0.02) & (t2 <= t1)
-            ax[2].plot(t2[sel2], truth2.signals["TrueCoilCurrent"][sel2], label="i")
+        _curve(ax[2], coil, t0_log, t0, t1, 1.0, "i")
         ax[2].set_ylabel("valve current [A]")
         ax[2].set_xlabel("time [s]")
         for a in ax:
             a.grid(True, alpha=0.3)
             a.legend(loc="upper right")
         fig.suptitle(f"shift {s['index'] + 1}: {s['kind']} T = {s['T']:g} s "
-                     f"(rms e = {_fmt(s.get('rms_error'), MM)} mm)")
+                     f"(rms e = {_figure(s, 'rms_error', MM)} mm)")
         path = plot_dir / f"shift{s['index'] + 1:02d}.png"
         fig.savefig(path, dpi=90)
         plt.close(fig)
         paths.append(path)
-    x_ref = np.interp(t, ts, status.signals["PositionRef"])
+    if x_ref is None:
+        return paths  # no x*: no tracking error to draw
+    t = truth[0] - t0_log
+    held = np.interp(t, x_ref[0] - t0_log, x_ref[1])
     fig, ax = plt.subplots(figsize=(8, 3.5))
-    ax.plot(t, (truth.signals["TruePosition"] - x_ref) * MM)
+    ax.plot(t, (truth[1] - held) * MM)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("x - x* [mm]")
     ax.set_title("position tracking error")
@@ -393,3 +463,17 @@ def write_plots(run_dir: Path, metrics: dict, frames: list[Frame]) -> list[Path]
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return paths + [path]
+
+
+def _curve(ax, series, t_log: float, t0: float, t1: float, scale: float, label: str, *, step: bool = False,
+           alpha: float = 1.0, absent: bool = False) -> None:
+    """One quantity over [t0 - 20 ms, t1] (log time); an absent one is named in the legend only."""
+    if series is None:
+        ax.plot([], [], label=f"{label}: {'absent from the catalogue' if absent else 'no frames'}")
+        return
+    t, y = series[0] - t_log, series[1]
+    sel = (t >= t0 - 0.02) & (t <= t1)
+    if step:
+        ax.step(t[sel], y[sel] * scale, where="post", label=label, alpha=alpha)
+    else:
+        ax.plot(t[sel], y[sel] * scale, label=label, alpha=alpha)

@@ -5,13 +5,13 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from bench.commands.common import EXIT_INCOMPLETE, EXIT_PASSED
+from bench.commands.common import EXIT_INCOMPLETE, EXIT_PASSED, add_catalogue_arguments, catalogue_overrides
 from bench.commands.report_cmd import FORMATS_HELP, add_log_arguments, check_source
 
 
 def add_subparsers(sub) -> None:
     p = sub.add_parser("export", help="write the decoded signals of a bus log as CSV or Parquet",
-                       description="Decode every frame of a bus log with the project's DBC and write one file per "
+                       description="Decode every frame of a bus log with the project's DBC (or the catalogue given with --dbc/--mapping) and write one file per "
                                    "message (a row per frame at its own time, a column per signal MESSAGE.Signal, "
                                    "physical units in the CSV header or the Parquet field metadata) and "
                                    "signals.json, which lists the files, their columns and units, and the frames "
@@ -26,6 +26,7 @@ def add_subparsers(sub) -> None:
                    help="signals with a value table (EcuState, FaultCode...) as their names (default) or numbers")
     p.add_argument("--out", type=Path, default=None,
                    help="the folder to write (default: RUN_DIR/signals, or <log name>-signals beside the log)")
+    add_catalogue_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -40,11 +41,14 @@ def run(args, argv) -> int:
         from hil_common.errors import ConfigError, must_be
 
         raise ConfigError(must_be("RUN_DIR", "a run folder", str(args.run_dir)))
-    source = read_source(args.run_dir, args.log, log_channel=args.log_channel, time_base=args.time_base)
+    mapping = export_mapping(args)
+    source = read_source(args.run_dir, args.log, log_channel=args.log_channel, time_base=args.time_base,
+                         messages=mapping.catalogue.messages if mapping is not None else None)
     out = args.out if args.out is not None else (args.run_dir / "signals" if args.log is None
                                                  else default_out(args.log, "signals"))
     out = check_output_folder(out, "--out")
-    manifest = export_signals(source, out, args.fmt, choices=args.choices)
+    manifest = export_signals(source, out, args.fmt, choices=args.choices,
+                              db=mapping.catalogue.database() if mapping is not None else None)
     from bench.report import not_used_text
 
     for name, entry in manifest["messages"].items():
@@ -55,3 +59,18 @@ def run(args, argv) -> int:
         print(f"clutch-bench export: {source.path.name} is {source.describe()}; exported up to there", file=sys.stderr)
         return EXIT_INCOMPLETE
     return EXIT_PASSED
+
+
+def export_mapping(args):
+    """The catalogue --dbc/--mapping name, else the run folder's scenario's (validated before anything
+    is written); None: the project's."""
+    table = catalogue_overrides(args).get("catalogue")
+    if not table:
+        if args.run_dir is None or not (args.run_dir / "scenario.json").is_file():
+            return None
+        from bench.report import load_run_scenario
+
+        return load_run_scenario(args.run_dir).mapping
+    from hil_common.mapping import load_mapping
+
+    return load_mapping(table.get("mapping"), table.get("dbc"))

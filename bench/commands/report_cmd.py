@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from bench.commands.common import exit_status
+from bench.commands.common import add_catalogue_arguments, catalogue_overrides, exit_status
 from hil_common.errors import ConfigError, must_be
 
 FORMATS_HELP = ".asc (Vector ASC: CANoe, CANalyzer, python-can, the bench), .blf (Vector BLF), .mf4 (ASAM MDF 4 " \
@@ -27,6 +27,7 @@ def add_subparsers(sub) -> None:
                         "(default: RUN_DIR's scenario.json; needed with --log alone)")
     p.add_argument("--out", type=Path, default=None,
                    help="where the report goes (default: RUN_DIR, or <log name>-report beside the log)")
+    add_catalogue_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -54,7 +55,8 @@ def run(args, argv) -> int:
 
     check_source(args, "report")
     metrics = rebuild_report(args.run_dir, log=args.log, scenario=args.scenario, out=args.out,
-                             log_channel=args.log_channel, time_base=args.time_base)
+                             log_channel=args.log_channel, time_base=args.time_base,
+                             catalogue=catalogue_overrides(args).get("catalogue"))
     out = _out(args)
     print((out / "summary.md").read_text())
     run = metrics["run"]
