@@ -1,5 +1,6 @@
 """The BENCH node: sends the scenario's requests and faults on time, watches every message,
-records every frame, and keeps the live figures the dashboard shows.
+and keeps the live figures the dashboard shows (the bus log is the recorder's, a listener on the
+bench's handle: :class:`bench.recorder.Recorder`).
 
 It speaks the ECU's catalogue through the mapping: a shift request is the request quantities
 (shift command, shift time, request id) in whatever message carries them; the ECU's status and the
@@ -11,12 +12,10 @@ from __future__ import annotations
 
 import collections
 import threading
-import time
 from dataclasses import dataclass, field
 
 import can
 
-from bench.recorder import Recorder
 from bench.scenario import Scenario
 from hil_common.codec import Codec
 from hil_common.contract import BENCH
@@ -64,7 +63,7 @@ class BenchNode(NodeABC):
 
     NAME = BENCH
 
-    def __init__(self, bus: can.BusABC, scenario: Scenario, recorder: Recorder, *, periods: dict[str, float],
+    def __init__(self, bus: can.BusABC, scenario: Scenario, *, periods: dict[str, float],
                  codec: Codec | None = None, timeout_factor: float = 10.0, mapping: Mapping | None = None):
         mapping = mapping or scenario.mapping
         super().__init__(bus, mapping=mapping, codec=codec, timeout_factor=timeout_factor)
@@ -72,7 +71,6 @@ class BenchNode(NodeABC):
             if name in self.monitors:
                 self.monitors[name].period_ns = None if period is None else round(period * 1e9)
         self.scenario = scenario
-        self.recorder = recorder
         self.request_message = self.mapping.binding("shift_command").message
         self.events = self._schedule(scenario)
         self.lock = threading.Lock()
@@ -83,9 +81,6 @@ class BenchNode(NodeABC):
                              p2_ref=0.0 if available("pressure_ref") else None)
         keys = ["t"] + [k for k, q in TRACE_QUANTITIES.items() if available(q)]
         self.view.trace = {k: collections.deque(maxlen=TRACE_POINTS) for k in keys}
-        self.tx_listeners.append(self._log_own)
-        self.rx_listeners.append(self._log_received)
-        self.wall_epoch: float | None = None  #: realtime: time.time() when the bench's bus opened; None in lockstep
 
     def _schedule(self, scenario: Scenario) -> list[_Event]:
         events, order = [], 0
@@ -150,18 +145,6 @@ class BenchNode(NodeABC):
 
     def _on_timeout(self, name: str, now_ns: int) -> None:
         pass  # counted by the monitor; the verdict counts timeouts from the log
-
-    def _log_own(self, msg: can.Message, now_ns: int) -> None:
-        t = now_ns * 1e-9 if self.wall_epoch is None else time.time() - self.wall_epoch
-        self.recorder.record(msg, t, is_rx=False)
-
-    def _log_received(self, msg: can.Message, arrival_ns: int, frame_ts_ns: int) -> None:
-        t = arrival_ns * 1e-9 if self.wall_epoch is None else frame_ts_ns * 1e-9 - self.wall_epoch
-        self.recorder.record(msg, t, is_rx=True)
-
-    def log_sent(self, msg: can.Message, now_ns: int) -> None:
-        """Record a frame the orchestrator sent on the bench's behalf (the lockstep sync)."""
-        self._log_own(msg, now_ns)
 
     def snapshot(self) -> LiveView:
         with self.lock:

@@ -27,6 +27,7 @@ import numpy as np
 from bench.logs import BusLog, read_log, read_run_log
 from bench.metrics import decode_frames, evaluate
 from bench.recorder import Frame
+from bench.runtime_report import runtime_markdown
 from bench.scenario import Scenario, load, load_json
 from hil_common.errors import ConfigError, OutputError, must_be
 from hil_common.textfile import check_output_folder, read_text
@@ -297,6 +298,7 @@ def summary_markdown(metrics: dict) -> str:
         lines.append(f"| {name} | {m['frames']} | {m['rate_hz']:.1f} | {_fmt(m['cycle_mean_s'], 1e3)} | "
                      f"{_fmt(m['cycle_std_s'], 1e3)} | {_fmt(m['cycle_max_s'], 1e3)} | {m['timeouts']} | {e2e_text} |")
     lines += bus_load_lines(metrics.get("bus_load"))
+    lines += runtime_markdown(metrics)
     if metrics["ecu_events"]:
         lines += ["", "## ECU state changes", ""]
         lines += [f"- {e['t']:.4f} s: {e['state']} (fault {e['fault']})" for e in metrics["ecu_events"]]

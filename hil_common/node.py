@@ -18,7 +18,7 @@ import abc
 import logging
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Callable, ClassVar
+from typing import ClassVar
 
 import can
 
@@ -27,10 +27,10 @@ from hil_common.codec import Codec, MessageCodec
 from hil_common.contract import cycle_time_s, messages_received_by, messages_sent_by
 from hil_common.e2e import E2EConfig
 from hil_common.e2e_profiles import E2ECheckStatus, E2ESender
-from hil_common.enums import Phase  # noqa: F401 (SENSE: plants advance and measure; ACT: controllers command; STOP)
 from hil_common.errors import DecodeError, E2EError, EncodeError, must_be
 from hil_common.mapping import Mapping, MessageSpec, project_mapping
 from hil_common.monitor import DEFAULT_TIMEOUT_FACTOR, MessageMonitor
+from hil_common.phases import Phase  # noqa: F401  (the lockstep phases, re-exported where nodes import them)
 
 RATE_LIMIT_NS = 1_000_000_000  #: one warning per second (of the node's time) per message and kind
 
@@ -192,9 +192,6 @@ class NodeABC(abc.ABC):
         self.rx_stats = RxStats()
         self.tx_stats = TxStats()
         self.rate_limited = RateLimitedLog(logging.getLogger(type(self).__module__))
-        self.tx_listeners: list[Callable[[can.Message, int], None]] = []
-        #: called with (frame, arrival_ns, frame_ts_ns) for every frame received, before any check
-        self.rx_listeners: list[Callable[[can.Message, int, int], None]] = []
         self.watch_after_first_frame: set[str] = set(self.WATCH_AFTER_FIRST_FRAME)
         own = self.mapping.catalogue.own - set(self.mapping.messages)  #: the bench's messages no quantity is bound to
         self._own_tx = [m for m in messages_sent_by(self.NAME, self.codec.db) if m.name in own]
@@ -274,8 +271,6 @@ class NodeABC(abc.ABC):
         decoding, every value within its signal's declared range, then the node's own
         :meth:`_check`. Only a frame that passed all of them reaches :meth:`_on_message`.
         """
-        for listener in self.rx_listeners:
-            listener(msg, arrival_ns, frame_ts_ns)
         key = (msg.arbitration_id, bool(msg.is_extended_id))
         if key not in self._known or msg.is_error_frame or msg.is_remote_frame:
             self.rx_stats.unknown_ids[hex(msg.arbitration_id) + ("x" if key[1] else "")] += 1
@@ -387,8 +382,6 @@ class NodeABC(abc.ABC):
                           is_fd=entry.is_fd, bitrate_switch=entry.bitrate_switch)
         self.bus.send(msg)
         entry.sent += 1
-        for listener in self.tx_listeners:
-            listener(msg, now_ns)
         return msg
 
     def _count_clipped(self, name: str, clipped: tuple[str, ...], now_ns: int) -> None:

@@ -179,13 +179,18 @@ class PlantNode(NodeABC):
                 self._freeze_counter(name)
         return self.quantities()
 
+    def _freeze_e2e(self, frozen: bool) -> None:
+        """SENSOR_COUNTER_FREEZE through the E2E senders' own freeze: their counter repeats, the CRC stays valid."""
+        for name in self.sensor_messages:
+            e2e = self.tx[name].e2e
+            if e2e is not None:
+                e2e.freeze() if frozen else e2e.release()
+
     def _freeze_counter(self, name: str) -> None:
-        """The next frame of ``name`` repeats the counter it had when the fault began (E2E or alive counter)."""
+        """The next frame of ``name`` repeats the alive counter it had when the fault began (a message
+        without E2E; an E2E counter is frozen by its sender, :meth:`_freeze_e2e`)."""
         encoder = self.tx[name].encoder
-        if encoder.e2e is not None:
-            frozen = self._frozen.setdefault(name, encoder.e2e.counter)
-            encoder.e2e.counter = (frozen - 1) % encoder.e2e.modulo  # protect() advances to the frozen value
-        elif encoder.spec.alive_counter is not None:
+        if encoder.e2e is None and encoder.spec.alive_counter is not None:
             frozen = self._frozen.setdefault(name, encoder.alive)
             encoder.alive = (frozen - 1) % encoder.spec.alive_counter[1]
 
@@ -312,6 +317,7 @@ class PlantNode(NodeABC):
             self.plant.set_supply_pressure(self.config.ps)
         self.fault, self.fault_value = fault, value
         self._frozen.clear()
+        self._freeze_e2e(fault == PlantFault.SENSOR_COUNTER_FREEZE)
         self._values = None
         log.warning("PLANT: fault %s injected (value %g)", fault.name, value)
 

@@ -9,9 +9,8 @@ import sys
 from datetime import datetime, timezone
 from pathlib import Path
 
-from bench.commands.common import (add_controller_argument, add_scenario_arguments, bus_settings, exit_status,
-                                   load_scenario,
-                                   positive_float)
+from bench.commands.common import (add_controller_argument, add_realtime_arguments, add_scenario_arguments,
+                                   bus_settings, exit_status, load_scenario, positive_float, realtime_options)
 from bench.orchestrator import Orchestrator, RunOptions
 
 
@@ -22,7 +21,17 @@ def add_subparsers(sub) -> None:
     add_scenario_arguments(p, positional=True)
     add_controller_argument(p)
     p.add_argument("--logs", type=Path, default=Path("logs"), help="folder for run folders (default: ./logs)")
-    p.add_argument("--real-ecu", action="store_true", help="a production ECU is on the bus: do not start the soft ECU")
+    p.add_argument("--real-ecu", action="store_true", help="a production ECU is on the bus: do not start the soft ECU "
+                   "(realtime; the same as --attach ecu)")
+    p.add_argument("--attach", default=None, metavar="NODES",
+                   help="nodes started by someone else on the bus (plant, ecu or plant,ecu), e.g. `clutch-bench plant "
+                        "--clock lockstep` on a bridged bus: the bench drives their virtual time in lockstep and does "
+                        "not start them")
+    p.add_argument("--bus-timing", nargs="?", const="ecu", default=None, choices=("ecu", "all"),
+                   help="lockstep on the embedded bus: each frame takes its wire time at --bitrate (and "
+                        "--data-bitrate for CAN FD), frames compete by identifier; delays, late and missed frames "
+                        "go to metrics.json. ecu (the default): the ECU's traffic, the bench's own truth and status "
+                        "frames as if on a channel of their own; all: every frame")
     p.add_argument("--no-dashboard", action="store_true", help="plain progress lines even on a terminal")
     p.add_argument("--pace", type=positive_float, default=None, metavar="FACTOR",
                    help="lockstep: run no faster than FACTOR x real time, to watch the dashboard "
@@ -38,6 +47,7 @@ def add_subparsers(sub) -> None:
                         "whose periodic messages would load it beyond this (default 70)")
     p.add_argument("--force-bus-load", action="store_true",
                    help="run even when the bus load exceeds --bus-load-limit (the report still gives the figure)")
+    add_realtime_arguments(p)
     p.add_argument("--json", action="store_true",
                    help="print the run's summary (verdicts, per-shift figures, run folder) as one JSON document on "
                         "stdout; the progress goes to stderr")
@@ -73,8 +83,12 @@ def run(args, argv) -> int:
     scenario = load_scenario(args)
     settings = bus_settings(args)
     flag = getattr(args, "stop_flag", None)
+    from bench.node_host import parse_roles
+
     options = RunOptions(clock=args.clock, logs_dir=args.logs, real_ecu=args.real_ecu, argv=["clutch-bench", *argv],
-                         pace=args.pace, stop=flag.event if flag is not None else None, log_epoch=args.log_epoch)
+                         pace=args.pace, stop=flag.event if flag is not None else None, log_epoch=args.log_epoch,
+                         attach=parse_roles(args.attach), bus_timing=args.bus_timing,
+                         realtime=realtime_options(args))
     if args.ack_timeout is not None:
         options.ack_timeout_s = args.ack_timeout
     if args.bus_load_limit is not None:
