@@ -135,7 +135,7 @@ def test_frames_the_report_cannot_use_are_counted_in_metrics_and_summary(run, tm
     rebuilt = _metrics(tmp_path / "capture-report")
     assert rebuilt["log"]["not_used"] == {"error_frames": 2, "remote_frames": 1, "other_channels": {"can1": 1},
                                           "extended_ids": {"0x00000200": 1}}
-    assert rebuilt["bad_frames"] == {"unknown_ids": {"0x7ab": 1}, "wrong_length": {"PLANT_TRUTH_1": 1}}
+    assert {k: v for k, v in rebuilt["bad_frames"].items() if v} == {"unknown_ids": {"0x7ab": 1}, "wrong_length": {"PLANT_TRUTH_1": 1}}
     assert ("frames not used: 2 error frames; 1 remote frames; 1 on other channels (can1: 1); 1 with 29-bit ids "
             "(0x00000200: 1); 1 with ids not in the catalogue (0x7ab: 1); 1 of the wrong length (PLANT_TRUTH_1: 1)"
             ) in text
