@@ -14,7 +14,9 @@ frames, frames of other channels, 29-bit ids the catalogue does not use); nothin
 silently. Records that are not frames (an ASC's statistics and status lines, BLF markers, MDF
 groups of other buses) are counted too.
 
-Times. A log of a lockstep run holds LOCKSTEP_SYNC frames; a capture of one made by another
+Times. A lockstep run whose nodes the bench hosts stamps every frame with its tick's virtual time
+(to the microsecond in the log): with the run's tick (:func:`on_ticks`) such a log's frames are put
+back on their ticks exactly. A log of a lockstep run with node processes holds LOCKSTEP_SYNC frames; a capture of one made by another
 tool (``candump -L`` during the run) has the wall-clock times of a run that did not follow the
 wall clock. In lockstep every frame belongs to a tick: a node sends its frames after the sync
 of its phase, the bench sends its own (requests, faults) just before the sync of the tick they
@@ -74,8 +76,14 @@ class BusLog:
                 "time_base": self.time_base, "not_used": self.not_used, "events": self.events}
 
 
-def read_run_log(run_dir: Path, *, time_base: str = "auto", codec=None) -> BusLog:
+def read_run_log(run_dir: Path, *, time_base: str = "auto", codec=None, tick_s: float | None = None) -> BusLog:
     """The log of a run folder: ``bus.asc`` (checked line by line), else ``bus.blf``, else ``bus.mf4``.
+
+    Args:
+        tick_s: the lockstep tick of the run (None: not a lockstep run). A lockstep run whose
+            nodes the bench hosted has no LOCKSTEP_SYNC frames: its frames are stamped with the
+            virtual time of their tick, which the log keeps to the microsecond; with ``tick_s``
+            they are put back on their ticks exactly as the bench computed them.
 
     Raises:
         ConfigError: the folder holds none of them.
@@ -85,13 +93,29 @@ def read_run_log(run_dir: Path, *, time_base: str = "auto", codec=None) -> BusLo
         path = run_dir / name
         if path.exists():
             if name != LOG_NAME:
-                return read_log(path, what=name, time_base=time_base, codec=codec)
+                return on_ticks(read_log(path, what=name, time_base=time_base, codec=codec), time_base, tick_s)
             reading = read_bus_log(path)
             own = BusLog(path, "Vector ASC, written by the bench", reading.frames, reading.complete, reading.good_until,
                          reading.problem, channel="1")
-            return _timed(own, time_base, codec)
+            return on_ticks(_timed(own, time_base, codec), time_base, tick_s)
     raise ConfigError(must_be(LOG_NAME, f"in the run folder (or {BLF_NAME} or {MF4_LOG})",
                               f"none in {str(run_dir)!r}", literal=True))
+
+
+TICK_TOLERANCE_S = 0.6e-6  #: a log keeps times to the microsecond: a frame this close to a tick is on it
+
+
+def on_ticks(bus_log: BusLog, time_base: str, tick_s: float | None) -> BusLog:
+    """A lockstep log without sync frames (its nodes hosted by the bench) with every frame back on its
+    tick; unchanged when any frame is off the tick grid (a capture in wall-clock time)."""
+    if time_base == "log" or tick_s is None or bus_log.time_base == "lockstep" or not bus_log.frames:
+        return bus_log
+    tick_ns = round(tick_s * 1e9)
+    ticks = [round(f.t * 1e9 / tick_ns) for f in bus_log.frames]
+    if any(abs(f.t - k * tick_ns * 1e-9) > TICK_TOLERANCE_S for f, k in zip(bus_log.frames, ticks)):
+        return bus_log
+    frames = [replace(f, t=(k * tick_ns) * 1e-9) for f, k in zip(bus_log.frames, ticks)]  # as the bench computes it
+    return replace(bus_log, frames=frames, time_base="lockstep", good_until=frames[-1].t)
 
 
 def read_log(path: Path, *, what: str = "--log", channel: str | None = None, extended_ids: bool = False,

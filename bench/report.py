@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.logs import BusLog, read_log, read_run_log
+from bench.logs import BusLog, on_ticks, read_log, read_run_log
 from bench.metrics import decode_frames, evaluate
 from bench.recorder import Frame
 from bench.runtime_report import runtime_markdown
@@ -122,7 +122,7 @@ def read_source(run_dir: Path | None, log: Path | None, *, log_channel: str | No
     project's) has 29-bit messages; otherwise they are counted as not used.
     """
     if log is None:
-        return read_run_log(run_dir, time_base=time_base)
+        return read_run_log(run_dir, time_base=time_base, tick_s=_lockstep_tick(run_dir, scenario))
     if messages is None and scenario is not None:
         messages = scenario.mapping.catalogue.messages
     if messages is None:
@@ -130,7 +130,17 @@ def read_source(run_dir: Path | None, log: Path | None, *, log_channel: str | No
 
         messages = Codec().db.messages
     extended = any(m.is_extended_frame for m in messages)
-    return read_log(Path(log), channel=log_channel, extended_ids=extended, time_base=time_base)
+    reading = read_log(Path(log), channel=log_channel, extended_ids=extended, time_base=time_base)
+    tick_s = scenario.lockstep_tick_s if scenario is not None and scenario.clock == "lockstep" else None
+    return on_ticks(reading, time_base, tick_s)
+
+
+def _lockstep_tick(run_dir: Path, scenario: Scenario | None) -> float | None:
+    """The tick of a lockstep run (run.json's clock, the scenario's tick); None otherwise."""
+    info = _lenient_json(Path(run_dir) / "run.json")
+    if scenario is None or info.get("clock", "lockstep") != "lockstep":
+        return None
+    return scenario.lockstep_tick_s
 
 
 def default_out(log: Path, kind: str) -> Path:
@@ -180,7 +190,7 @@ def _log_status(reading: BusLog) -> dict:
     """The run of a log recorded outside a run folder: all that is known is the log itself."""
     notes = [f"made from {reading.path} ({reading.format}) alone: no run.json, so how the run ended is not known"]
     if reading.time_base == "lockstep":
-        notes.append("frame times are the lockstep ticks of its LOCKSTEP_SYNC frames")
+        notes.append("frame times are the lockstep ticks (of its LOCKSTEP_SYNC frames, or the scenario's tick grid)")
     status, error = ("completed", None) if reading.complete else \
         ("incomplete", f"{reading.path.name} is {reading.describe()}")
     return {"clock": "lockstep" if reading.time_base == "lockstep" else "realtime", "source": "log",
@@ -307,7 +317,7 @@ def summary_markdown(metrics: dict) -> str:
 
 def _log_times(log: dict) -> str:
     if log.get("time_base") == "lockstep":
-        return "; times: the lockstep ticks of its LOCKSTEP_SYNC frames"
+        return "; times: the lockstep ticks (its LOCKSTEP_SYNC frames, or the scenario's tick grid)"
     return f"; times from its start{' (' + log['start'] + ')' if log.get('start') else ''}"
 
 

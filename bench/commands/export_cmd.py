@@ -41,9 +41,9 @@ def run(args, argv) -> int:
         from hil_common.errors import ConfigError, must_be
 
         raise ConfigError(must_be("RUN_DIR", "a run folder", str(args.run_dir)))
-    mapping = export_mapping(args)
+    scenario, mapping = export_catalogue(args)
     source = read_source(args.run_dir, args.log, log_channel=args.log_channel, time_base=args.time_base,
-                         messages=mapping.catalogue.messages if mapping is not None else None)
+                         scenario=scenario, messages=mapping.catalogue.messages if mapping is not None else None)
     out = args.out if args.out is not None else (args.run_dir / "signals" if args.log is None
                                                  else default_out(args.log, "signals"))
     out = check_output_folder(out, "--out")
@@ -61,16 +61,20 @@ def run(args, argv) -> int:
     return EXIT_PASSED
 
 
-def export_mapping(args):
-    """The catalogue --dbc/--mapping name, else the run folder's scenario's (validated before anything
-    is written); None: the project's."""
-    table = catalogue_overrides(args).get("catalogue")
-    if not table:
-        if args.run_dir is None or not (args.run_dir / "scenario.json").is_file():
-            return None
+def export_catalogue(args):
+    """(the run folder's scenario or None, the catalogue's mapping or None: the project's).
+
+    The catalogue is the one --dbc/--mapping name, else the run folder's scenario's; both are
+    validated before anything is written.
+    """
+    scenario = None
+    if args.run_dir is not None and (args.run_dir / "scenario.json").is_file():
         from bench.report import load_run_scenario
 
-        return load_run_scenario(args.run_dir).mapping
+        scenario = load_run_scenario(args.run_dir)
+    table = catalogue_overrides(args).get("catalogue")
+    if not table:
+        return scenario, scenario.mapping if scenario is not None else None
     from hil_common.mapping import load_mapping
 
-    return load_mapping(table.get("mapping"), table.get("dbc"))
+    return scenario, load_mapping(table.get("mapping"), table.get("dbc"))

@@ -78,3 +78,35 @@ def _canoe_frame(m: can.Message, channel: int) -> str:
     data = " ".join(f"{b:02X}" for b in m.data)
     return (f"{channel}  {ident:<15} {direction}   d {len(m.data):X} {data}  Length = 228000 BitCount = 118 "
             f"ID = {m.arbitration_id}")
+
+
+def with_lockstep_syncs(frames, tick_s: float) -> list:
+    """The frames of a lockstep run whose nodes the bench hosted, as a run with node processes puts
+    them on the bus: per tick, the frames the bench sends, LOCKSTEP_SYNC (tick, SENSE), the plant's
+    frames, LOCKSTEP_SYNC (tick, ACT), the ECU's (what ``candump -L`` captures of such a run)."""
+    from bench.recorder import Frame
+    from hil_common.codec import Codec
+    from hil_common.contract import BENCH, ECU, messages_sent_by
+    from hil_common.enums import Phase
+
+    codec = Codec()
+    sync = codec["LOCKSTEP_SYNC"]
+    tick_ns = round(tick_s * 1e9)
+    senders = {m.frame_id: BENCH for m in messages_sent_by(BENCH, codec.db)}
+    senders.update({m.frame_id: ECU for m in messages_sent_by(ECU, codec.db)})
+    by_tick: dict[int, list] = {}
+    for f in frames:
+        by_tick.setdefault(round(f.t * 1e9 / tick_ns), []).append(f)
+    out = []
+    for tick in range(max(by_tick, default=-1) + 1):
+        here = by_tick.get(tick, [])
+        t = (tick * tick_ns) * 1e-9
+
+        def sync_frame(phase):
+            data = sync.encode({"SyncTick": tick, "SyncPhase": int(phase), "TickPeriod": tick_ns // 1000})
+            return Frame(t, sync.frame_id, data, False)
+
+        out += [f for f in here if senders.get(f.arbitration_id) == BENCH] + [sync_frame(Phase.SENSE)]
+        out += [f for f in here if senders.get(f.arbitration_id) not in (BENCH, ECU)] + [sync_frame(Phase.ACT)]
+        out += [f for f in here if senders.get(f.arbitration_id) == ECU]
+    return out

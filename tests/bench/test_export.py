@@ -151,4 +151,8 @@ def test_parquet_without_pyarrow_is_a_usage_error(run, tmp_path, capsys, monkeyp
 def _frames_of(run):
     from bench.recorder import read_bus_log
 
-    return read_bus_log(run.run_dir / "bus.asc").frames
+    import foreign_logs
+    from bench.report import load_run_scenario
+
+    tick_s = load_run_scenario(run.run_dir).lockstep_tick_s  # as a capture of a run with node processes holds them
+    return foreign_logs.with_lockstep_syncs(read_bus_log(run.run_dir / "bus.asc").frames, tick_s)

@@ -9,6 +9,7 @@ incomplete with the time up to which it is good.
 
 from __future__ import annotations
 
+import re
 import struct
 
 import can
@@ -35,13 +36,20 @@ def run(tmp_path_factory):
     result = orchestrator.run()
     assert result.passed
     result.frames = orchestrator.recorder.frames  # the frames in memory, as the live metrics saw them
+    result.scenario_tick_s = scenario.lockstep_tick_s
     return result
 
 
 @pytest.fixture(scope="module")
-def reference(run):
+def own(run):
     """The run's frames at its virtual times (as the bench computes them: what the live metrics used)."""
     return run.frames
+
+
+@pytest.fixture(scope="module")
+def reference(run):
+    """The run's frames as a run with node processes puts them on a shared bus (with its sync frames)."""
+    return foreign.with_lockstep_syncs(run.frames, run.scenario_tick_s)
 
 
 @pytest.fixture(scope="module")
@@ -55,18 +63,21 @@ def _key(frames):
 
 
 @pytest.mark.parametrize("name", ["bus.asc", "bus.blf", "bus.mf4"])
-def test_the_runs_own_logs_give_its_frames(run, reference, as_logged, name):
-    log = read_log(run.run_dir / name)
-    assert log.complete and log.problem is None and log.time_base == "lockstep" and log.channel == "1"
-    assert _key(log.frames) == _key(reference)
-    assert _key(read_log(run.run_dir / name, time_base="log").frames) == _key(as_logged)  # the logs' own times
+def test_the_runs_own_logs_give_its_frames(run, own, as_logged, name):
+    log = read_log(run.run_dir / name)  # the bench hosted the nodes: no sync frames, the virtual times logged
+    assert log.complete and log.problem is None and log.time_base == "log" and log.channel == "1"
+    assert _key(log.frames) == _key(as_logged)
+    assert [(f.arbitration_id, f.data) for f in log.frames] == [(f.arbitration_id, f.data) for f in own]
+    assert max(abs(a.t - b.t) for a, b in zip(log.frames, own)) < 0.6e-6  # to the microsecond
+    on_ticks = read_run_log(run.run_dir, tick_s=run.scenario_tick_s)  # the run folder's: back on the ticks
+    assert on_ticks.time_base == "lockstep" and _key(on_ticks.frames) == _key(own)
     assert log.not_used == {"error_frames": 0, "remote_frames": 0, "other_channels": {}, "extended_ids": {}}
     assert log.start is not None and log.start.year > 2000
 
 
-def test_the_run_folder_log_is_read_with_the_recorders_line_checks(run, reference):
+def test_the_run_folder_log_is_read_with_the_recorders_line_checks(run, as_logged):
     log = read_run_log(run.run_dir)
-    assert log.path.name == "bus.asc" and log.complete and _key(log.frames) == _key(reference)
+    assert log.path.name == "bus.asc" and log.complete and _key(log.frames) == _key(as_logged)
 
 
 @pytest.mark.parametrize("suffix", [".log", ".asc", ".blf", ".trc"])
@@ -161,16 +172,23 @@ def test_a_canoe_asc_with_relative_timestamps(reference, tmp_path):
                                                                         for f in reference]
 
 
-@pytest.mark.parametrize("damage, problem", [
-    (lambda lines: lines[:-1], "without End TriggerBlock"),
-    (lambda lines: lines[:300] + [lines[300].replace(" d 8 ", " d 8 00 ")] + lines[301:], "line 301 is damaged"),
-    (lambda lines: lines[:300] + [" 0.0301 1  100"] + lines[301:], "line 301 is damaged"),
-    (lambda lines: lines + ["   9.000000 1  100             Rx   d 1 00"], "follows End TriggerBlock"),
+def _frame_line(lines, at=300):
+    """The index of the first received frame's line from ``at`` on (a TxRq line is an event, not a frame)."""
+    return next(k for k in range(at, len(lines)) if " Rx " in lines[k])
+
+
+@pytest.mark.parametrize("damage", [
+    (lambda lines: (lines[:-1], "without End TriggerBlock")),
+    (lambda lines: (lines[:(k := _frame_line(lines))] + [re.sub(r" d (\d) ", r" d \1 00 ", lines[k])] + lines[k + 1:],
+                    f"line {k + 1} is damaged")),
+    (lambda lines: (lines[:300] + [" 0.0301 1  100"] + lines[301:], "line 301 is damaged")),
+    (lambda lines: (lines + ["   9.000000 1  100             Rx   d 1 00"], "follows End TriggerBlock")),
 ])
-def test_an_asc_of_another_tool_cut_or_damaged_is_incomplete(reference, tmp_path, damage, problem):
+def test_an_asc_of_another_tool_cut_or_damaged_is_incomplete(reference, tmp_path, damage):
     lines = foreign.canoe_asc(foreign.messages(reference, 0.0)).decode().split("\r\n")[:-1]
+    damaged, problem = damage(lines)
     path = tmp_path / "x.asc"
-    path.write_text("\n".join(damage(lines)) + "\n")
+    path.write_text("\n".join(damaged) + "\n")
     log = read_log(path)
     assert not log.complete and problem in log.problem
     assert 0 < len(log.frames) <= len(reference)
@@ -186,7 +204,8 @@ def test_an_asc_without_trigger_blocks_has_no_end_marker_to_miss(reference, tmp_
     assert log.complete and _key(log.frames) == _key(reference)
 
 
-def test_a_blf_cut_short_or_never_closed_is_incomplete(run, reference, tmp_path):
+def test_a_blf_cut_short_or_never_closed_is_incomplete(run, as_logged, tmp_path):
+    reference = as_logged
     raw = (run.run_dir / "bus.blf").read_bytes()
     cut = tmp_path / "cut.blf"
     cut.write_bytes(raw[:len(raw) // 2])

@@ -38,6 +38,7 @@ def run(tmp_path_factory):
     result = orchestrator.run()
     assert result.passed
     result.frames = orchestrator.recorder.frames
+    result.reference = foreign.with_lockstep_syncs(result.frames, orchestrator.scenario.lockstep_tick_s)
     return result
 
 
@@ -85,7 +86,7 @@ def test_the_run_folder_with_another_of_its_logs(run, tmp_path, capsys):
 
 
 def test_a_candump_capture_of_the_run_gives_its_verdicts(run, tmp_path, capsys):
-    capture = foreign.write_candump(tmp_path / "capture.log", foreign.messages(run.frames, foreign.EPOCH,
+    capture = foreign.write_candump(tmp_path / "capture.log", foreign.messages(run.reference, foreign.EPOCH,
                                                                                wall_clock=True))
     code, text, err = _report(capsys, "--log", capture, "--scenario", run.run_dir / "scenario.json")
     assert code == 0, err
@@ -100,12 +101,13 @@ def test_a_candump_capture_of_the_run_gives_its_verdicts(run, tmp_path, capsys):
 
 @pytest.mark.parametrize("epoch", [12_345.678901, foreign.EPOCH])
 def test_a_capture_of_another_epoch_gives_the_same_verdicts(run, tmp_path, capsys, epoch):
-    """A logger filtered to the application's messages: no sync frames, so the log's own times count."""
-    frames = [f for f in run.frames if f.arbitration_id not in LOCKSTEP_IDS]
+    """A logger filtered to the application's messages (no sync frames) at another epoch: the log's
+    own times, on the scenario's tick grid, give the very same figures."""
+    frames = [f for f in run.reference if f.arbitration_id not in LOCKSTEP_IDS]
     capture = foreign.write_candump(tmp_path / "capture.log", foreign.messages(frames, epoch))
     code, _, _ = _report(capsys, "--log", capture, "--scenario", run.run_dir / "scenario.json", "--out", tmp_path / "r")
     rebuilt, live = _metrics(tmp_path / "r"), _live(run)
-    assert code == 0 and rebuilt["log"]["time_base"] == "log" and rebuilt["run"]["clock"] == "realtime"
+    assert code == 0 and rebuilt["log"]["time_base"] == "lockstep" and rebuilt["run"]["clock"] == "lockstep"
     assert [v["passed"] for v in rebuilt["verdicts"]] == [v["passed"] for v in live["verdicts"]]
     for got, want in zip(rebuilt["shifts"], live["shifts"], strict=True):
         assert [v["passed"] for v in got["verdicts"]] == [v["passed"] for v in want["verdicts"]]
@@ -119,7 +121,7 @@ def test_a_capture_of_another_epoch_gives_the_same_verdicts(run, tmp_path, capsy
 
 
 def test_frames_the_report_cannot_use_are_counted_in_metrics_and_summary(run, tmp_path, capsys):
-    msgs = foreign.messages(run.frames, foreign.EPOCH, wall_clock=True)
+    msgs = foreign.messages(run.reference, foreign.EPOCH, wall_clock=True)
     at = msgs[500].timestamp
     junk = [can.Message(timestamp=at, is_error_frame=True), can.Message(timestamp=at, is_error_frame=True),
             can.Message(timestamp=at, arbitration_id=0x200, is_remote_frame=True, is_extended_id=False),

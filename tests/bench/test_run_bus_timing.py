@@ -30,9 +30,9 @@ def _scenario(Ts=0.002, period=0.001, dwell=0.05):
                       "shift": [{"command": "open", "T": 0.25, "dwell": dwell}]})
 
 
-def _run(tmp_path, scenario, scope="ecu", bitrate=1_000_000):
-    return Orchestrator(scenario, _settings(bitrate), RunOptions(logs_dir=tmp_path, bus_timing=scope,
-                                                                log_epoch=EPOCH)).run()
+def _run(tmp_path, scenario, scope="ecu", bitrate=1_000_000, force_bus_load=False):
+    return Orchestrator(scenario, _settings(bitrate), RunOptions(logs_dir=tmp_path, bus_timing=scope, log_epoch=EPOCH,
+                                                                force_bus_load=force_bus_load)).run()
 
 
 def test_frames_arrive_after_their_wire_time_and_repeat_bit_identically(tmp_path):
@@ -63,7 +63,9 @@ def test_the_ecu_acts_on_the_frame_that_has_arrived_a_tick_later(tmp_path):
 
 def test_an_overloaded_bus_shows_late_and_missed_frames(tmp_path):
     # Ts = 0.2 ms on classic CAN at 1 Mbit/s: sensors (135 us) and commands (95 us) every 200 us are 115 %
-    result = _run(tmp_path, _scenario(Ts=0.0002, period=0.0002, dwell=0.02))
+    with pytest.raises(ConfigError, match="--force-bus-load"):  # refused before anything runs, unless forced
+        _run(tmp_path, _scenario(Ts=0.0002, period=0.0002, dwell=0.02))
+    result = _run(tmp_path, _scenario(Ts=0.0002, period=0.0002, dwell=0.02), force_bus_load=True)
     timing = result.metrics["bus_timing"]["messages"]
     assert result.status == "completed" and not result.passed
     assert timing["SENSOR_FRAME"]["late"] > 0 and timing["VALVE_COMMAND"]["missed"] > 0
