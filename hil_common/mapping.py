@@ -169,6 +169,7 @@ def load_mapping(path: str | Path | None = None, catalogue: str | Path | None = 
     if path is None:
         path = default_mapping_path(catalogue)
         if path is None:
+            load_catalogue(catalogue)  # a catalogue that is missing or not one is said as such first
             raise MappingError([f"{catalogue}: no mapping given; the bench cannot guess which of this catalogue's "
                                 "signals carries which quantity: give a mapping file (--mapping)"])
     path = Path(path)
