@@ -60,35 +60,54 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     return build_parser().parse_args(argv)
 
 
+#: commands that check the stop flag themselves and end with their own status; the others finish
+#: what they are writing (nothing is left half-written) and then end with the signal's status
+SELF_STOPPING = ("run", "plant", "ecu", "sweep")
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    args = parse_args(argv)
-    logging.basicConfig(level=[logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)],
-                        format="%(levelname)s %(name)s: %(message)s")
-    with signals_as_flag() as flag:
+    with signals_as_flag() as flag:  # before the (slow) imports of the commands: Ctrl-C never tears anything
+        args = parse_args(argv)
+        if flag.event.is_set():
+            return _interrupted(flag, args.command, "before it started")
+        logging.basicConfig(level=[logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)],
+                            format="%(levelname)s %(name)s: %(message)s")
         args.stop_flag = flag
-        try:
-            return int(args.func(args, argv) or 0)
-        except ConfigError as exc:
-            if args.debug:
-                raise
-            print(f"clutch-bench {args.command}: error: {exc}", file=sys.stderr)
-            return EXIT_USAGE
-        except InfrastructureError as exc:
-            if args.debug:
-                raise
-            print(f"clutch-bench {args.command}: infrastructure error: {exc}", file=sys.stderr)
-            return EXIT_INFRASTRUCTURE
-        except BenchError as exc:
-            if args.debug:
-                raise
-            print(f"clutch-bench {args.command}: error: {exc}", file=sys.stderr)
-            return EXIT_INFRASTRUCTURE
-        except Exception:  # a bug in the bench: say so, show where, and do not pass it off as a verdict
-            traceback.print_exc()
-            print(f"clutch-bench {args.command}: internal error (a bug in clutch-bench; the traceback is above)",
-                  file=sys.stderr)
-            return EXIT_INFRASTRUCTURE
+        code = _dispatch(args, argv)
+        if flag.event.is_set() and args.command not in SELF_STOPPING:
+            return _interrupted(flag, args.command, "after finishing what it was writing")
+        return code
+
+
+def _interrupted(flag, command: str, when: str) -> int:
+    print(f"clutch-bench {command}: stopped by {flag.name} {when}", file=sys.stderr)
+    return 128 + flag.signum
+
+
+def _dispatch(args: argparse.Namespace, argv: list[str]) -> int:
+    try:
+        return int(args.func(args, argv) or 0)
+    except ConfigError as exc:
+        if args.debug:
+            raise
+        print(f"clutch-bench {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except InfrastructureError as exc:
+        if args.debug:
+            raise
+        print(f"clutch-bench {args.command}: infrastructure error: {exc}", file=sys.stderr)
+        return EXIT_INFRASTRUCTURE
+    except BenchError as exc:
+        if args.debug:
+            raise
+        print(f"clutch-bench {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_INFRASTRUCTURE
+    except Exception:  # a bug in the bench: say so, show where, and do not pass it off as a verdict
+        traceback.print_exc()
+        print(f"clutch-bench {args.command}: internal error (a bug in clutch-bench; the traceback is above)",
+              file=sys.stderr)
+        return EXIT_INFRASTRUCTURE
 
 
 if __name__ == "__main__":

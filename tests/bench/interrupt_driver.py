@@ -61,7 +61,8 @@ def main_loop(logs: Path, scenario: str) -> None:
             code = main(argv)
             print(f"END {k} {code} {time.monotonic() - t0:.3f}", flush=True)
             new = sorted(set(logs.glob("*")) - before)
-            print(f"CHECK {k} " + json.dumps(check_run_folder(new[0]) if len(new) == 1 else {"run_dirs": len(new)}),
+            print(f"CHECK {k} " + json.dumps(check_run_folder(new[0]) if len(new) == 1 else
+                                                {"run_dirs": len(new), "status": "not started" if not new else "?"}),
                   flush=True)
             if sys.stdin.readline().strip() != "next":
                 return

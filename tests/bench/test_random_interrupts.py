@@ -134,6 +134,9 @@ def test_runs_interrupted_at_random_instants_end_cleanly_with_agreeing_logs(tmp_
           f"({sum(r['run'] % 2 == 0 for r in interrupted)} lockstep, {sum(r['run'] % 2 for r in interrupted)} "
           f"realtime); longest end after a signal {max(r['ended_after_s'] for r in results):.2f} s")
     for r in results:
+        if r["status"] == "not started":  # the signal came while the CLI was parsing: no run, no folder
+            assert r["exit"] == 128 + r["signal"] and r["run_dirs"] == 0, r
+            continue
         where = f"run {r['run']} ({r['run_dir']})"
         assert r["ended_after_s"] < END_BOUND_S, where
         assert r["asc_complete"], f"{where}: {r['asc_problem']}"  # read to its end marker
