@@ -26,8 +26,9 @@ EXIT_TABLE = f"""exit status:
        emulator dying, an output that cannot be written (JUnit <error>, not a verdict)
   {EXIT_INCOMPLETE}    report: the log is incomplete (cut short, damaged) or the run was interrupted;
        export: the log is incomplete (exported up to where it is good)
-  {EXIT_SIGINT}  run: interrupted by SIGINT (Ctrl-C); the run folder is written (JUnit <error>)
-  {EXIT_SIGTERM}  run: interrupted by SIGTERM; the same
+  {EXIT_SIGINT}  run: interrupted by SIGINT (Ctrl-C); the run folder is written (JUnit <error>); any other
+       command: stopped by SIGINT (before it started, or after finishing what it was writing)
+  {EXIT_SIGTERM}  the same for SIGTERM
 plant and ecu exit 0 when stopped by a signal or the bench's STOP, 2 on bad input, 3 when the bus
 cannot be opened."""
 
