@@ -77,7 +77,7 @@ def fuzz_node(node, drive, rng: random.Random, n: int = FRAMES) -> dict:
     """Feed ``n`` random frames through ``drive`` (a node's receive path) and time it."""
     escaped = Counter()
     started = time.perf_counter()
-    for k, msg in enumerate(random_frames(node.rx_ids(), n, rng)):
+    for k, msg in enumerate(random_frames(sorted({i for i, extended in node.rx_keys() if not extended} | {CODEC[SYNC_MESSAGE].frame_id}), n, rng)):
         try:
             drive(msg, k)
         except Exception as exc:  # what the benchmark is looking for: must stay empty
