@@ -166,10 +166,9 @@ class DaskExecutor:
         self._client.cancel(list(futures))
 
     def close(self) -> None:
-        if self._cluster is not None:  # ours: stop the workers before the scheduler they report to
-            self._client.retire_workers(close_workers=True)
+        self._client.close()  # first: a cluster closed under a connected client makes its nannies log errors
+        if self._cluster is not None:
             self._cluster.close()
-        self._client.close()
 
 
 def make_executor(dask: str | None, workers: int | None, announce: Callable[[str], None] = print):
