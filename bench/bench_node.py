@@ -19,7 +19,6 @@ import can
 from bench.scenario import Scenario
 from hil_common.codec import Codec
 from hil_common.contract import BENCH
-from hil_common.enums import PlantFault
 from hil_common.mapping import Mapping
 from hil_common.node import NodeABC
 from hil_common.quantities import REQUEST
@@ -89,14 +88,13 @@ class BenchNode(NodeABC):
             events.append(_Event(shift.t_request, order, self.request_message, values,
                                  f"shift {k + 1}: {shift.command} T={shift.T:g} s"))
             order += 1
-        for fault in scenario.faults:
-            code = PlantFault[fault.type]
-            events.append(_Event(fault.at, order, "PLANT_FAULT", {"FaultType": code, "FaultValue": fault.value},
-                                 f"fault {fault.type}"))
+        for fault in scenario.faults:  # each one cleared alone: faults of a scenario may overlap
+            where = f"{fault.type}" + (f" on {fault.channel}" if fault.channel else "")
+            events.append(_Event(fault.at, order, "PLANT_FAULT", fault.signals(), f"fault {where}"))
             order += 1
             if fault.duration is not None:
-                events.append(_Event(fault.at + fault.duration, order, "PLANT_FAULT",
-                                     {"FaultType": PlantFault.NONE, "FaultValue": 0.0}, f"fault {fault.type} cleared"))
+                events.append(_Event(fault.at + fault.duration, order, "PLANT_FAULT", fault.signals(clear=True),
+                                     f"fault {where} cleared"))
                 order += 1
         return sorted(events)
 

@@ -35,12 +35,15 @@ built-in scenario instead)::
     command = "full"                   # full, open, close
     T = 0.25                           # s, shift time
     dwell = 0.3                        # s after the shift before the next request
-    [[fault]]                          # optional fault injection in the plant
+    [[fault]]                          # optional fault injection in the plant (docs/faults.md)
     at = 1.0                           # s
-    type = "SENSOR_SILENCE"            # a PLANT_FAULT.FaultType name
-    value = 0.0
-    duration = 0.1                     # s; then the fault is cleared
-    expect_fault = "SENSOR_TIMEOUT"    # optional: the ECU fault code the run must show
+    type = "SENSOR_STUCK"              # a PLANT_FAULT.FaultType name (a plant fault kind or an older fault)
+    channel = "POSITION"               # the sensor of a SENSOR_* kind (POSITION, CHAMBER_PRESSURE, ...)
+    value = 0.004                      # the magnitude in the kind's unit (default 0)
+    rate = 0.0                         # SENSOR_DRIFT's rate [unit/s], SUPPLY_RAMP's fall [Pa/s]
+    seed = 0                           # SENSOR_NOISE's seed
+    duration = 0.1                     # s; then the fault is cleared (default: active to the end)
+    expect_fault = "POSITION_RATE"     # optional: the ECU fault code the run must show
 
 Validation is complete before a run opens or writes anything: every value's type (a boolean is
 never a number), range and unit; every table; the catalogue and its mapping (every problem one
@@ -74,6 +77,8 @@ from hil_common.quantities import SENSORS, STATUS, TRUTH
 from hil_common.shift import DURATION_FRACTION, SETTLE_FRACTION, SHIFT_KINDS
 from hil_common.textfile import read_text
 from plant_emulator.config import PIPELINE_PRESETS, PlantConfig
+from plant_emulator.fault_frames import fault_request, fault_signals, kind_of
+from plant_emulator.faults import Channel, check_against
 
 BUILTIN_PACKAGE = "bench.scenarios"
 COMMANDS = SHIFT_KINDS
@@ -124,11 +129,27 @@ class ShiftStep:
 
 @dataclass(frozen=True)
 class FaultStep:
+    """One [[fault]]: the PLANT_FAULT ``type`` injected at ``at`` and cleared ``duration`` later.
+
+    ``channel`` is the sensor of a SENSOR_* kind (a ``Channel`` name, else None), ``value`` the
+    magnitude, ``rate`` the drift or ramp rate, ``seed`` the noise seed (docs/faults.md);
+    :meth:`signals` are the PLANT_FAULT signals that command it.
+    """
+
     at: float
     type: str
     value: float
     duration: float | None
     expect_fault: str | None
+    channel: str | None = None
+    rate: float = 0.0
+    seed: int = 0
+
+    def signals(self, clear: bool = False) -> dict[str, float]:
+        """The PLANT_FAULT signals injecting this fault, or clearing it (``clear``)."""
+        if clear:
+            return fault_signals(self.type, channel=self.channel or 0, clear=True)
+        return fault_signals(self.type, channel=self.channel or 0, value=self.value, rate=self.rate, seed=self.seed)
 
 
 @dataclass(frozen=True)
@@ -492,20 +513,48 @@ def _shifts(items: Any, thresholds: dict[str, float], lead_in: float) -> tuple[S
 def _fault(item: Any, k: int, config: PlantConfig) -> FaultStep:
     where = f"fault[{k}]."
     item = _table(item, where.rstrip("."))
-    _only(item, ("at", "type", "value", "duration", "expect_fault"), where)
+    _only(item, ("at", "type", "channel", "value", "rate", "seed", "duration", "expect_fault"), where)
     at = _number(item, "at", where, minimum=0.0, exclusive=False, maximum=MAX_TIME_S)
-    kind = _choice(item, "type", FAULT_TYPES, where)
+    kind_name = _choice(item, "type", FAULT_TYPES, where)
+    kind = kind_of(PlantFault[kind_name])
+    channel = None
+    if kind is not None and kind.is_sensor:
+        channel = _choice(item, "channel", tuple(c.name for c in Channel), where)
+    elif "channel" in item:
+        raise ConfigError(must_be(f"{where}channel", f"absent ({kind_name} is not a sensor fault)", item["channel"]))
     value = _number(item, "value", where) if "value" in item else 0.0
-    if kind == "SUPPLY_PRESSURE":
-        ps_max = load_database().get_message_by_name("PLANT_CONFIG").get_signal_by_name("SupplyPressureSetting").maximum
-        if not config.p0 < value <= ps_max:
-            raise ConfigError(must_be(f"{where}value", f"a supply pressure above p0 = {config.p0:g} Pa and at most "
-                                      f"{ps_max:g} Pa", value))
-    elif abs(value) > 1e30:
+    if abs(value) > 1e30:
         raise ConfigError(must_be(f"{where}value", "within +-1e30 (PLANT_FAULT.FaultValue)", value))
+    rate = _number(item, "rate", where) if "rate" in item else 0.0
+    seed = _whole(item, "seed", where, minimum=0, maximum=127) if "seed" in item else 0
+    step = FaultStep(at, kind_name, value, None, None, channel, rate, seed)
+    _check_fault(step, where, config)
     duration = _number(item, "duration", where, minimum=0.0, maximum=MAX_TIME_S) if "duration" in item else None
     expect = _choice(item, "expect_fault", ECU_FAULT_CODES, where) if "expect_fault" in item else None
-    return FaultStep(at, kind, value, duration, expect)
+    return FaultStep(at, kind_name, value, duration, expect, channel, rate, seed)
+
+
+def _check_fault(step: FaultStep, where: str, config: PlantConfig) -> None:
+    """What the plant node would refuse of ``step``, refused now (the plant's own words, the step's keys)."""
+    signal = load_database().get_message_by_name("PLANT_FAULT").get_signal_by_name("FaultRampRate")
+    if step.type == "SUPPLY_RAMP" and not (0 < step.rate <= signal.maximum and step.rate % signal.scale == 0):
+        raise ConfigError(must_be(f"{where}rate", f"a fall rate in Pa/s, a multiple of {signal.scale:g} up to "
+                                  f"{signal.maximum:g} (PLANT_FAULT.FaultRampRate)", step.rate))
+    if step.type not in ("SENSOR_DRIFT", "SUPPLY_RAMP") and step.rate != 0.0:
+        raise ConfigError(must_be(f"{where}rate", f"absent ({step.type} has no rate)", step.rate))
+    if step.type in ("SUPPLY_PRESSURE", "SUPPLY_STEP"):
+        ps_max = load_database().get_message_by_name("PLANT_CONFIG").get_signal_by_name("SupplyPressureSetting").maximum
+        if not config.p0 < step.value <= ps_max:
+            raise ConfigError(must_be(f"{where}value", f"a supply pressure above p0 = {config.p0:g} Pa and at most "
+                                      f"{ps_max:g} Pa", step.value))
+    request = fault_request(step.signals())
+    if isinstance(request, str):
+        raise ConfigError(f"{where.rstrip('.')}: {request}")
+    if request.spec is not None:
+        try:
+            check_against(request.spec, config, ps_now=config.ps, min_trapped_volume=0.0)
+        except ValueError as exc:
+            raise ConfigError(f"{where.rstrip('.')}: {exc}") from None
 
 
 # -- small validators ----------------------------------------------------------------

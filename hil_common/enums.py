@@ -62,6 +62,10 @@ DriverState = enum_from_table("DriverState", "PLANT_STATUS", "DriverState")
 HysteresisMode = enum_from_table("HysteresisMode", "PLANT_STATUS", "HysteresisMode")
 #: PLANT_FAULT.FaultType (= PLANT_STATUS.ActiveFault): the faults the plant injects; a scenario's fault types
 PlantFault = enum_from_table("PlantFault", "PLANT_FAULT", "FaultType")
+#: PLANT_FAULT.FaultChannel: the sensor a sensor fault acts in (= plant_emulator.faults.Channel)
+FaultChannel = enum_from_table("FaultChannel", "PLANT_FAULT", "FaultChannel")
+#: a plant fault kind k (plant_emulator.faults.FaultKind) is PLANT_FAULT.FaultType PLANT_KIND_BASE + k, same name
+PLANT_KIND_BASE = 32
 #: PLANT_STATUS.PlantConfigState: the plant's answer to the last PLANT_CONFIG
 ConfigState = enum_from_table("ConfigState", "PLANT_STATUS", "PlantConfigState")
 #: PLANT_CONFIG.Pipeline: the line presets (plant_emulator.config.PIPELINE_PRESETS, as "short-rigid")
@@ -70,7 +74,9 @@ Pipeline = enum_from_table("Pipeline", "PLANT_CONFIG", "Pipeline")
 #: the members the code names, per enum: a value table without one of them fails the contract test
 REQUIRED: dict[type[enum.IntEnum], tuple[str, ...]] = {
     EcuState: ("INIT", "ENGAGED", "OPENING", "OPEN", "CLOSING", "FAULT"),
-    FaultCode: ("NONE", "SENSOR_TIMEOUT", "SENSOR_E2E", "SUPPLY_LOW", "BAD_REQUEST"),
+    FaultCode: ("NONE", "SENSOR_TIMEOUT", "SENSOR_E2E", "SUPPLY_LOW", "BAD_REQUEST", "SENSOR_INVALID",
+                "POSITION_RANGE", "CHAMBER_PRESSURE_RANGE", "SUPPLY_HIGH", "CURRENT_RANGE", "POSITION_RATE",
+                "POSITION_PRESSURE_IMPLAUSIBLE", "PRESSURE_TRACKING", "CURRENT_MISMATCH"),
     ShiftCommand: ("NONE", "OPEN", "CLOSE", "FULL_SHIFT", "CLEAR_FAULT"),
     DriverEnable: ("OFF", "ON"),
     NoYes: ("NO", "YES"),
@@ -78,7 +84,11 @@ REQUIRED: dict[type[enum.IntEnum], tuple[str, ...]] = {
     DriverState: ("OFF_BY_COMMAND", "ON", "OFF_TIMEOUT"),
     HysteresisMode: ("STICK", "SLIP_FORWARD", "SLIP_BACKWARD"),
     PlantFault: ("NONE", "SENSOR_SILENCE", "SENSOR_CRC_CORRUPT", "SENSOR_COUNTER_FREEZE", "POSITION_OFFSET",
-                 "SUPPLY_PRESSURE", "COMMAND_IGNORED"),
+                 "SUPPLY_PRESSURE", "COMMAND_IGNORED", "SENSOR_STUCK", "SENSOR_STUCK_LAST", "SENSOR_OFFSET",
+                 "SENSOR_GAIN", "SENSOR_NOISE", "SENSOR_DRIFT", "SENSOR_INVALID", "SENSOR_FRAME_MISSING", "SUPPLY_STEP",
+                 "SUPPLY_RAMP", "AIR_IN_LINE", "CHAMBER_LEAK", "SPOOL_STUCK", "SPOOL_STUCK_HERE", "COIL_OPEN",
+                 "COIL_SHORT", "COIL_TURN_SHORT", "LINE_BLOCKED"),
+    FaultChannel: ("POSITION", "CHAMBER_PRESSURE", "SUPPLY_PRESSURE", "VALVE_CURRENT"),
     ConfigState: ("NONE", "APPLIED", "REFUSED"),
 }
 #: other signals whose value table must equal an enum's (one table per meaning)
@@ -87,6 +97,7 @@ SAME_TABLE: dict[tuple[str, str], type[enum.IntEnum]] = {
     ("LOCKSTEP_ACK_ECU", "AckEcuPhase"): Phase,
     ("PLANT_STATUS", "ActiveFault"): PlantFault,
     ("PLANT_CONFIG", "ResetToRest"): NoYes,
+    ("PLANT_FAULT", "FaultClear"): NoYes,
 }
 
 
@@ -106,5 +117,5 @@ def codes(kind: type[enum.IntEnum]) -> dict[str, int]:
 
 
 __all__ = ["EcuState", "FaultCode", "ShiftCommand", "DriverEnable", "NoYes", "Phase", "DriverState",
-           "HysteresisMode", "PlantFault", "ConfigState", "Pipeline", "REQUIRED", "SAME_TABLE", "value_table",
+           "HysteresisMode", "PlantFault", "FaultChannel", "PLANT_KIND_BASE", "ConfigState", "Pipeline", "REQUIRED", "SAME_TABLE", "value_table",
            "enum_from_table", "preset_name", "names", "codes"]

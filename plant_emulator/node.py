@@ -38,6 +38,9 @@ from hil_common.mapping import Mapping
 from hil_common.node import NodeABC, Phase
 from hil_common.quantities import COMMANDS, SENSORS, TRUTH
 from plant_emulator.config import PlantConfig
+from plant_emulator.fault_frames import (CHANNEL_QUANTITY, FaultRequest, fault_request, fault_type_of,
+                                         invalid_raw_writer)
+from plant_emulator.faults import FaultKind, FaultSpec
 from plant_emulator.plant import Plant, PlantSample
 from plant_emulator.sensors import SensorConfig
 
@@ -97,13 +100,21 @@ class PlantNode(NodeABC):
         self._configure(config)
         self.demand = self.plant.i_rest  # held until the first command: the rest equilibrium
         self.driver_state = DRIVER_ON
-        self.fault, self.fault_value = PlantFault.NONE, 0.0
+        self.fault, self.fault_value = PlantFault.NONE, 0.0  #: the older node fault (FaultType 1..6) in force
+        self._legacy_spec: FaultSpec | None = None  #: the plant fault the older one maps onto (docs/faults.md)
+        self._plant_faults: list[PlantFault] = []  #: the plant kinds commanded, in injection order
         self.command_timeouts = 0
         self.config_state = CONFIG_NONE
         self._frozen: dict[str, int] = {}  #: sensor message -> its counter frozen by SENSOR_COUNTER_FREEZE
         self._ps_sensor_max = self._carried_max("supply_pressure")
         self._ps_fault_max = self.codec["PLANT_CONFIG"].message.get_signal_by_name("SupplyPressureSetting").maximum
         self._values: dict[str, float] | None = None  #: the quantities of the current sample (built once per tick)
+        #: sensor message -> (quantity, writer of its invalid raw) for each sensor quantity it carries
+        self._invalid_writers = {name: [(q, invalid_raw_writer(self.tx[name].encoder, self.mapping.binding(q).signal))
+                                        for q in CHANNEL_QUANTITY.values() if self.mapping.available(q)
+                                        and self.mapping.binding(q).message == name]
+                                 for name in self.sensor_messages}
+        self._invalid_now: list = []  #: writers of the frame being sent (NaN readings)
 
     def _set_periods(self, sensor_s: float | None, truth_s: float | None, sensor_what: str, truth_what: str) -> None:
         """Give every sensor message ``sensor_s`` and every truth message ``truth_s`` (None: keep its own)."""
@@ -161,8 +172,7 @@ class PlantNode(NodeABC):
         """The sensor and truth quantities of the current sample (SI), sensor faults applied."""
         if self._values is None:
             s, truth = self.sample.sensors, self.sample.truth
-            x = s.x + (self.fault_value if self.fault == PlantFault.POSITION_OFFSET else 0.0)
-            self._values = {"clutch_position": x, "chamber_pressure": s.p2, "supply_pressure": s.ps,
+            self._values = {"clutch_position": s.x, "chamber_pressure": s.p2, "supply_pressure": s.ps,
                             "valve_current": s.i, "true_position": truth.x, "true_velocity": truth.v,
                             "line_pressure": truth.p1, "true_chamber_pressure": truth.p2,
                             "spool_position": truth.xv, "valve_flow": truth.q1, "actuator_flow": truth.q2,
@@ -172,12 +182,19 @@ class PlantNode(NodeABC):
     def _compose(self, name: str, now_ns: int) -> dict[str, float] | None:
         if name == "PLANT_STATUS":
             return self._status()
+        values = self.quantities()
         if name in self.sensor_messages:
-            if self.fault == PlantFault.SENSOR_SILENCE:
+            missing = self.plant.frames_missing
+            if missing and any(self.mapping.binding(CHANNEL_QUANTITY[c]).message == name for c in missing
+                               if self.mapping.available(CHANNEL_QUANTITY[c])):
                 return None
             if self.fault == PlantFault.SENSOR_COUNTER_FREEZE:
                 self._freeze_counter(name)
-        return self.quantities()
+            invalid = [(q, w) for q, w in self._invalid_writers[name] if math.isnan(values[q])]
+            if invalid:  # a NaN reading goes out as its signal's invalid raw (written in _mangle)
+                values = {**values, **{q: self.mapping.decoder(name).limits[q][0] for q, _ in invalid}}
+                self._invalid_now = [w for _, w in invalid]
+        return values
 
     def _freeze_e2e(self, frozen: bool) -> None:
         """SENSOR_COUNTER_FREEZE through the E2E senders' own freeze: their counter repeats, the CRC stays valid."""
@@ -198,12 +215,20 @@ class PlantNode(NodeABC):
         e2e_errors = sum(self.monitors[n].e2e.counters.errors for n in self.command_messages
                          if self.monitors[n].e2e is not None)
         return {"DriverState": self.driver_state, "HysteresisMode": HysteresisMode[self.sample.truth.mode.name],
-                "ActiveFault": self.fault, "CommandTimeouts": min(self.command_timeouts, 255),
-                "CommandE2EErrors": min(e2e_errors, 255), "PlantFramesRejected": min(self.frames_rejected, 255),
+                "ActiveFault": self._active_fault(), "CommandTimeouts": min(self.command_timeouts, 255),
+                "CommandE2EErrors": min(e2e_errors, 255), "PlantFramesRejected": min(self.frames_rejected, 63),
                 "PlantValuesClipped": min(self.values_clipped, 63), "PlantConfigState": self.config_state,
                 "PlantTime": round(self._sim_ns * 1e-9, 3) % 16777.0}
 
     def _mangle(self, name: str, data):
+        if self._invalid_now and name in self.sensor_messages:
+            data = bytearray(data)
+            for write in self._invalid_now:
+                write(data)
+            self._invalid_now = []
+            e2e = self.tx[name].e2e
+            if e2e is not None:
+                e2e.protect(data, e2e.counter)  # the same counter, the CRC over the invalid raw
         if self.fault == PlantFault.SENSOR_CRC_CORRUPT and name in self.sensor_messages:
             e2e = self.tx[name].e2e
             if e2e is not None:
@@ -217,7 +242,7 @@ class PlantNode(NodeABC):
             result = self._config_from(values)
             return result if isinstance(result, str) else None
         if name == "PLANT_FAULT":
-            return self._fault_problem(int(values["FaultType"]), float(values["FaultValue"]))
+            return self._fault_problem(values)
         if name in self.command_messages and values.get("driver_enable") == UNMAPPED:
             binding = self.mapping.binding("driver_enable")
             return f"{name}.{binding.signal}: a value the mapping gives no bench name (OFF or ON)"
@@ -301,25 +326,64 @@ class PlantNode(NodeABC):
         self.demand = self.plant.i_rest
         log.info("PLANT: reconfigured to %s, ps=%.0f Pa, reset to rest", preset, config.ps)
 
-    def _fault_problem(self, fault: int, value: float) -> str | None:
-        if fault not in FAULT_TYPES:
-            return must_be("PLANT_FAULT.FaultType", f"one of {[int(f) for f in FAULT_TYPES]}", fault)
-        if fault == PlantFault.SUPPLY_PRESSURE and not self.config.p0 < value <= self._ps_fault_max:
-            return must_be("PLANT_FAULT.FaultValue", f"a supply pressure above p0 = {self.config.p0:g} Pa and at most "
-                           f"{self._ps_fault_max:g} Pa", value)
+    def _fault_problem(self, values: dict[str, float]) -> str | None:
+        request = fault_request(values)
+        if isinstance(request, str):
+            return request
+        spec = request.spec
+        if spec is not None and spec.kind is FaultKind.SUPPLY_STEP and not spec.magnitude <= self._ps_fault_max:
+            return must_be(f"PLANT_FAULT.FaultValue", f"a supply pressure above p0 = {self.config.p0:g} Pa and at "
+                           f"most {self._ps_fault_max:g} Pa", spec.magnitude)
+        if spec is not None:
+            try:
+                self.plant.check(spec)
+            except ValueError as exc:
+                return f"PLANT_FAULT ({request.fault.name}): {exc}"
         return None
 
     def _on_fault(self, signals: dict[str, float]) -> None:
-        fault, value = PlantFault(int(signals["FaultType"])), float(signals["FaultValue"])
-        if fault == PlantFault.SUPPLY_PRESSURE:
-            self.plant.set_supply_pressure(value)
-        elif self.fault == PlantFault.SUPPLY_PRESSURE:
-            self.plant.set_supply_pressure(self.config.ps)
-        self.fault, self.fault_value = fault, value
+        request: FaultRequest = fault_request(signals)  # checked by _check
+        if request.fault == PlantFault.NONE:
+            self._set_legacy(PlantFault.NONE, 0.0, None)
+            self.plant.clear()
+            self._plant_faults.clear()
+        elif request.kind is None:
+            if not request.clear:
+                self._set_legacy(request.fault, request.value, request.spec)
+            elif request.fault == self.fault:
+                self._set_legacy(PlantFault.NONE, 0.0, None)
+        elif request.clear:
+            self.plant.clear(request.kind, request.channel)
+            self._plant_faults = [f for f in self._plant_faults if f != request.fault or not self._active(f)]
+        else:
+            self.plant.inject(request.spec)
+            self._plant_faults = [f for f in self._plant_faults if f != request.fault] + [request.fault]
+        self._values = None
+        what = "cleared" if request.clear else "injected"
+        log.warning("PLANT: fault %s %s (%s)", request.fault.name, what, request.spec or f"value {request.value:g}")
+
+    def _set_legacy(self, fault: PlantFault, value: float, spec: FaultSpec | None) -> None:
+        """Put the older node fault ``fault`` in force (it replaces the previous one, as it always did)."""
+        old = self._legacy_spec
+        if old is not None:
+            self.plant.clear(old.kind, old.channel)
+        if spec is not None:
+            self.plant.inject(spec)
+        self.fault, self.fault_value, self._legacy_spec = fault, value, spec
         self._frozen.clear()
         self._freeze_e2e(fault == PlantFault.SENSOR_COUNTER_FREEZE)
-        self._values = None
-        log.warning("PLANT: fault %s injected (value %g)", fault.name, value)
+
+    def _active(self, fault: PlantFault) -> bool:
+        return any(fault_type_of(f.spec.kind) == fault for f in self.plant.active_faults)
+
+    def _active_fault(self) -> PlantFault:
+        """PLANT_STATUS.ActiveFault: the older fault in force, else the last plant fault still active."""
+        if self.fault != PlantFault.NONE:
+            return self.fault
+        for fault in reversed(self._plant_faults):
+            if self._active(fault):
+                return fault
+        return PlantFault.NONE
 
 
 def _overrides(config: PlantConfig, **changes) -> dict:

@@ -207,6 +207,12 @@ class Plant:
         """Oil lost through a chamber leak since the last reset, int q_leak dt [m^3]."""
         return float(self._acc[K.A_QL])
 
+    def check(self, spec: FaultSpec) -> None:
+        """Raise the ValueError :meth:`inject` would raise for ``spec`` now; change nothing."""
+        if not isinstance(spec, FaultSpec):
+            raise ValueError(f"spec: expected a FaultSpec, got {spec!r}")
+        check_against(spec, self.config, ps_now=self._ps, min_trapped_volume=self._min_trapped_volume())
+
     def inject(self, spec: FaultSpec) -> ActiveFault:
         """Switch a fault on from now on; it replaces an active fault of the same ``spec.slot``.
 

@@ -12,6 +12,7 @@ from hil_common.bus import embedded_settings, open_bus
 from hil_common.codec import Codec
 from hil_common.e2e import E2EChecker, E2EConfig, E2EProtector, E2EStatus
 from hil_common.e2e_profiles import E2ECheckStatus, E2EReceiver, E2ESender, E2ESettings
+from plant_emulator.fault_frames import fault_signals
 
 CODEC = Codec()
 
@@ -57,7 +58,7 @@ def test_the_plants_counter_freeze_fault_through_its_frames():
             if k in (3, 6):
                 kind = 3 if k == 3 else 0  # SENSOR_COUNTER_FREEZE, then cleared
                 plant.handle_frame(can.Message(arbitration_id=fault.frame_id, is_extended_id=False,
-                                               data=fault.encode({"FaultType": kind, "FaultValue": 0.0})),
+                                               data=fault.encode(fault_signals(kind))),
                                    k * 1_000_000, k * 1_000_000)
             plant.step(k * 1_000_000)
             while (m := peer.recv(0)) is not None:

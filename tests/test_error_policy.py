@@ -15,6 +15,7 @@ from hil_common.lockstep import LockstepMaster
 from soft_ecu.controller import ClutchController
 from soft_ecu.design_model import DesignModel
 from soft_ecu.node import EcuNode
+from plant_emulator.fault_frames import fault_signals
 
 SHAPE = re.compile(r"`[^`]+` must be .+, got .+\.")
 
@@ -69,7 +70,7 @@ def test_a_bug_inside_the_codec_is_not_relabelled(monkeypatch):
     monkeypatch.setattr(mc.message, "encode", broken)
     monkeypatch.setattr(mc.message, "decode", broken)
     with pytest.raises(ZeroDivisionError):
-        mc.encode({"FaultType": 1, "FaultValue": 1.0})
+        mc.encode(fault_signals(1))
     with pytest.raises(ZeroDivisionError):
         mc.decode(b"\x00" * 8)
 
@@ -77,9 +78,9 @@ def test_a_bug_inside_the_codec_is_not_relabelled(monkeypatch):
 def test_what_cantools_does_refuse_is_an_encode_or_decode_error():
     mc = Codec()["PLANT_FAULT"]
     with pytest.raises(EncodeError, match="FaultValue"):
-        mc.encode({"FaultType": 1, "FaultValue": float("nan")})  # cantools itself would let NaN through
+        mc.encode({**fault_signals(1), "FaultValue": float("nan")})  # cantools itself would let NaN through
     with pytest.raises(EncodeError, match="FaultType"):
-        mc.encode({"FaultValue": 1.0})
+        mc.encode({k: v for k, v in fault_signals(1).items() if k != "FaultType"})
     with pytest.raises(DecodeError, match="8 bytes"):
         mc.decode(b"\x00" * 3)
 

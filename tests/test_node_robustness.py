@@ -25,6 +25,7 @@ from hil_common.e2e import E2EChecker, E2EConfig, E2EProtector, E2EStatus
 from hil_common.node import Phase
 from plant_emulator.config import PlantConfig
 from plant_emulator.node import CONFIG_APPLIED, CONFIG_REFUSED, PlantNode
+from plant_emulator.fault_frames import fault_signals
 
 CODEC = Codec()
 SCENARIO = load("demo")
@@ -47,7 +48,7 @@ def _protected(name: str, protector: E2EProtector, **signals) -> can.Message:
 def _fault(kind: int, value: float) -> can.Message:
     mc = CODEC["PLANT_FAULT"]
     return can.Message(arbitration_id=mc.frame_id, is_extended_id=False,
-                       data=mc.encode({"FaultType": kind, "FaultValue": value}))
+                       data=mc.encode(fault_signals(kind, value=value)))
 
 
 def _drain(bus) -> list[tuple[str, bytes]]:
@@ -292,8 +293,8 @@ def test_a_fault_frame_with_a_value_the_plant_cannot_take_is_refused(plant):
     mc = CODEC["PLANT_FAULT"]
     for fault, value in ((5, -1.0), (5, 1e29), (9, 0.0)):  # SUPPLY_PRESSURE below p0 / absurd; no such fault
         plant.runner.handle(can.Message(arbitration_id=mc.frame_id, is_extended_id=False,
-                                        data=mc.encode({"FaultType": fault, "FaultValue": value})))
-    nan = bytearray(mc.encode({"FaultType": 4, "FaultValue": 0.0}))
+                                        data=mc.encode({**fault_signals(0), "FaultType": fault, "FaultValue": value})))
+    nan = bytearray(mc.encode(fault_signals(4)))
     nan[4:8] = b"\x00\x00\xc0\x7f"  # a float32 NaN
     plant.runner.handle(can.Message(arbitration_id=mc.frame_id, is_extended_id=False, data=bytes(nan)))
     node = plant.node

@@ -10,6 +10,7 @@ from hil_common.codec import Codec
 from hil_common.e2e import E2EConfig, E2EProtector
 from plant_emulator.config import PlantConfig
 from plant_emulator.node import DRIVER_OFF_TIMEOUT, DRIVER_ON, PlantNode
+from plant_emulator.fault_frames import fault_signals
 
 MS = 1_000_000
 CODEC = Codec()
@@ -103,15 +104,18 @@ def test_fault_frames_offset_the_position_and_silence_the_sensor(node_and_peer):
 
     def fault(kind, value):
         node.handle_frame(can.Message(arbitration_id=mc.frame_id, is_extended_id=False,
-                                      data=mc.encode({"FaultType": kind, "FaultValue": value})), 0, 0)
+                                      data=mc.encode(fault_signals(kind, value=value))), 0, 0)
 
-    fault(4, 1e-3)  # POSITION_OFFSET 1 mm
     node.step(0)
+    _received(peer)
+    fault(4, 1e-3)  # POSITION_OFFSET 1 mm: the sensor reads it from the plant's next sample on
+    node.step(MS)
     sensor = [s for n, s in _received(peer) if n == "SENSOR_FRAME"][0]
     assert sensor["ClutchPosition"] == pytest.approx(1e-3, abs=1e-6)
-    fault(1, 0.0)  # SENSOR_SILENCE
-    node.step(MS)
-    assert "SENSOR_FRAME" not in [n for n, _ in _received(peer)]
-    fault(0, 0.0)
+    fault(1, 0.0)  # SENSOR_SILENCE: it replaces the offset
     node.step(2 * MS)
-    assert "SENSOR_FRAME" in [n for n, _ in _received(peer)]
+    assert "SENSOR_FRAME" not in [n for n, _ in _received(peer)]
+    assert [f.spec.kind.name for f in node.plant.active_faults] == ["SENSOR_FRAME_MISSING"]
+    fault(0, 0.0)
+    node.step(3 * MS)
+    assert "SENSOR_FRAME" in [n for n, _ in _received(peer)] and node.plant.active_faults == ()
