@@ -34,6 +34,7 @@ from hil_common.shift import KIND_OF_COMMAND, OPEN_FRACTION, SETTLE_FRACTION
 from soft_ecu.control_kernel import law_names
 from soft_ecu.controller import ClutchController
 from soft_ecu.design_model import DesignModel
+from soft_ecu.diagnostics import CONTROLLED_CLOSE_CODES, CONTROLLED_CLOSE_T_S
 from soft_ecu.enhanced_law import EnhancedTuning
 from soft_ecu.gains import Gains
 from soft_ecu.reference import BOUNDARY_SLACK_S, ReferenceTrajectory, ShiftProfile, generate_reference
@@ -117,6 +118,7 @@ class ClutchEcu:
         self.hold_ref = 0.0  #: x* while no shift is running
         self._hold_rows = np.zeros((1, 4))  #: the reference rows while no shift is running: (hold_ref, 0, 0, 0)
         self._pending: tuple[ShiftCommand, float, int] | None = None
+        self.degraded = FaultCode.NONE  #: a non-latched diagnostic in force: new OPEN/FULL_SHIFT refused
         self.driver_enable = True
         self.i_out = self.controller.i_rest
 
@@ -126,9 +128,28 @@ class ClutchEcu:
         self._pending = (ShiftCommand(command) if command in ShiftCommand._value2member_map_ else None,
                          shift_time_s, request_id)
 
-    def _serve_pending(self, t: float) -> None:
+    def _degrade(self, t: float, code: FaultCode) -> None:
+        """Enter or leave the degraded mode of a non-latched diagnostic (reported as the fault code)."""
+        was, self.degraded = self.degraded, code
+        if self.state == EcuState.FAULT:
+            return
+        if code == FaultCode.NONE:
+            if self.fault == was:
+                self.fault = FaultCode.NONE
+            return
+        self.fault = code
+        if int(code) in CONTROLLED_CLOSE_CODES and self.state in (EcuState.OPEN, EcuState.OPENING):
+            x_start = self.reference_at(t)
+            close = ShiftCommand.CLOSE
+            self.shift = _ActiveShift(close, CONTROLLED_CLOSE_T_S, t,
+                                      shift_trajectory(close, CONTROLLED_CLOSE_T_S, x_start, self.x_open))
+            self.state = EcuState.CLOSING
+
+    def _serve_pending(self, t: float, fault_present: bool = False) -> None:
         command, T, request_id = self._pending
         self._pending = None
+        if command == ShiftCommand.CLEAR_FAULT and fault_present:
+            return  # the condition persists: the fault stays latched
         if command == ShiftCommand.CLEAR_FAULT:
             if self.state == EcuState.FAULT:
                 self.state, self.fault, self.hold_ref, self.shift = EcuState.ENGAGED, FaultCode.NONE, 0.0, None
@@ -137,29 +158,39 @@ class ClutchEcu:
             return
         if command is None or command == ShiftCommand.NONE or not self._can_serve(command, T):
             if self.state != EcuState.FAULT:
-                self.fault = FaultCode.BAD_REQUEST
+                self.fault = self.degraded or FaultCode.BAD_REQUEST
             return
         self.shift = _ActiveShift(command, T, t, shift_trajectory(command, T, self.hold_ref, self.x_open))
         self.state = EcuState.CLOSING if command == ShiftCommand.CLOSE else EcuState.OPENING
-        self.fault = FaultCode.NONE
+        self.fault = self.degraded or FaultCode.NONE
         self.request_id = request_id
 
     def _can_serve(self, command: ShiftCommand, T: float) -> bool:
         if not MIN_SHIFT_TIME_S <= T <= MAX_SHIFT_TIME_S:
             return False
         if command in (ShiftCommand.OPEN, ShiftCommand.FULL_SHIFT):
-            return self.state == EcuState.ENGAGED
+            return self.state == EcuState.ENGAGED and not self.degraded
         return self.state == EcuState.OPEN  # CLOSE
 
     # -- per sample ------------------------------------------------------------------
-    def sample(self, t: float, x_m: float, p2_m: float, ps_m: float, sensor_fault: FaultCode = FaultCode.NONE) -> float:
-        """One control sample at time ``t`` [s]; returns the current demand to send [A]."""
-        if sensor_fault != FaultCode.NONE or (self.state not in (EcuState.INIT, EcuState.FAULT) and ps_m < SUPPLY_LOW_PA):
+    def sample(self, t: float, x_m: float, p2_m: float, ps_m: float, sensor_fault: FaultCode = FaultCode.NONE,
+               degraded: FaultCode = FaultCode.NONE) -> float:
+        """One control sample at time ``t`` [s]; returns the current demand to send [A].
+
+        Args:
+            sensor_fault: a DRIVER_OFF diagnostic that holds now (soft_ecu.diagnostics): FAULT.
+            degraded: a CONTROLLED_CLOSE or DEGRADED diagnostic that holds now: new OPEN and
+                FULL_SHIFT requests are refused (and the clutch closed, for CONTROLLED_CLOSE).
+        """
+        supply_low = self.state not in (EcuState.INIT, EcuState.FAULT) and ps_m < SUPPLY_LOW_PA
+        if sensor_fault != FaultCode.NONE or supply_low:
             self._enter_fault(sensor_fault if sensor_fault != FaultCode.NONE else FaultCode.SUPPLY_LOW)
         if self.state == EcuState.INIT:
             self.state = EcuState.ENGAGED
+        if degraded != self.degraded:
+            self._degrade(t, degraded)
         if self._pending is not None:
-            self._serve_pending(t)
+            self._serve_pending(t, sensor_fault != FaultCode.NONE or ps_m < SUPPLY_LOW_PA)
         if self.state == EcuState.FAULT:
             self.driver_enable, self.i_out = False, 0.0
             return self.i_out

@@ -36,6 +36,7 @@ from hil_common.mapping import Mapping
 from hil_common.node import NodeABC, Phase
 from hil_common.quantities import COMMANDS, REQUEST, SENSORS, STATUS
 from soft_ecu.design_model import DesignModel
+from soft_ecu.diagnostics import INVALID_FRAMES_TO_FAULT, Diagnostics
 from soft_ecu.ecu_logic import CONTROLLERS, E2E_ERRORS_TO_FAULT, ClutchEcu, EcuState, shift_trajectory
 from soft_ecu.gains import Gains
 
@@ -111,6 +112,8 @@ class EcuNode(NodeABC):
         self.sensors: dict[str, float] = {}  #: the last valid value of every sensor quantity
         self.sensor_fault = FaultCode.NONE
         self._bad_frames_in_a_row = {name: 0 for name in self.sensor_messages}
+        self._invalid_in_a_row = {name: 0 for name in self.sensor_messages}
+        self.diag = Diagnostics(design, Ts)  #: the per-sample checks (soft_ecu.diagnostics)
         self._next_sample_ns = 0
         #: status messages with the project's own count signals (ECU_STATUS): the node fills them
         self._counted = [name for name in self.status_messages if set(_OWN_COUNTS) <= set(self.tx[name].encoder.spec.constants)]
@@ -129,9 +132,14 @@ class EcuNode(NodeABC):
         measured = all(q in self.sensors for q in NEEDED_SENSORS)
         if not measured and self.sensor_fault == FaultCode.NONE:
             return  # nothing measured yet: keep the rest current
-        s = self.sensors
-        self.app.sample(now_ns * 1e-9, s.get("clutch_position", 0.0), s.get("chamber_pressure", 0.0),
-                        s.get("supply_pressure", 0.0), self.sensor_fault)
+        s, app = self.sensors, self.app
+        x, p2, ps = s.get("clutch_position", 0.0), s.get("chamber_pressure", 0.0), s.get("supply_pressure", 0.0)
+        was_fault = app.state == EcuState.FAULT
+        code = self.diag.sample(x, p2, ps, s.get("valve_current", math.nan), app.i_out, app.p2_ref,
+                                not was_fault and app.state != EcuState.INIT, app.saturated)
+        app.sample(now_ns * 1e-9, x, p2, ps, self.sensor_fault or code, self.diag.degraded)
+        if was_fault and app.state != EcuState.FAULT:
+            self.diag.reset()  # CLEAR_FAULT: nothing from before the fault carries over
 
     def _compose(self, name: str, now_ns: int) -> dict[str, float] | None:
         app = self.app
@@ -158,11 +166,17 @@ class EcuNode(NodeABC):
     def _on_message(self, name: str, values: dict[str, float], now_ns: int) -> None:
         if name in self.sensor_messages:
             self.sensors.update(values)
-            self._bad_frames_in_a_row[name] = 0
+            self._bad_frames_in_a_row[name] = self._invalid_in_a_row[name] = 0
             self.sensor_fault = FaultCode.NONE  # the app's FAULT state stays latched until CLEAR_FAULT
         elif name in self.request_messages:
             command = values.get("shift_command", ShiftCommand.NONE)
             self.app.request(int(command), values.get("shift_time", 0.0), int(values.get("request_id", 0)))
+
+    def _on_rejected(self, name: str, kind: str, detail: str, now_ns: int) -> None:
+        if name in self.sensor_messages and kind == "out of range":  # only the invalid raw lies beyond the range
+            self._invalid_in_a_row[name] += 1
+            if self._invalid_in_a_row[name] >= INVALID_FRAMES_TO_FAULT:
+                self.sensor_fault = FaultCode.SENSOR_INVALID
 
     def _on_timeout(self, name: str, now_ns: int) -> None:
         if name in self.sensor_messages:

@@ -1,0 +1,286 @@
+"""The soft ECU's diagnostics: what it checks every sample, how fast, and what it does then.
+
+:data:`DIAGNOSTICS` is the machine-readable table (code, what it detects, detection deadline,
+reaction, latched, recovery, the faults expected to trip it) that the README's table repeats and
+the fault matrix (``clutch-bench faults``) judges against; :data:`UNOBSERVABLE` names the faults
+the soft ECU cannot see by design and why. :class:`Diagnostics` runs the per-sample checks; the
+node (:mod:`soft_ecu.node`) calls :meth:`Diagnostics.sample` once per control sample with the
+decoded readings and feeds its verdict to :meth:`soft_ecu.ecu_logic.ClutchEcu.sample`. The
+transport checks (timeout, E2E, the invalid raw) are the node's, from its receive monitors.
+
+Reactions (``Reaction``):
+
+- ``DRIVER_OFF``: state FAULT, valve driver disabled, CurrentDemand 0. The spool returns to its
+  dumping stop and the diaphragm spring closes the clutch (MODEL.md 2.3, 2.7): the fail-safe of
+  an AMT clutch. Latched: only a CLEAR_FAULT request leaves FAULT, and only while the condition
+  is gone (a CLEAR_FAULT while it persists is ignored).
+- ``CONTROLLED_CLOSE``: the ECU keeps control, closes the clutch along its CLOSE reference
+  (a shift of ``CONTROLLED_CLOSE_T_S``) if it is open or opening, and refuses new OPEN and
+  FULL_SHIFT requests while the condition lasts; not latched.
+- ``DEGRADED``: the ECU keeps control and refuses new OPEN and FULL_SHIFT requests while the
+  condition lasts; not latched.
+
+The deadlines hold for the default timing (sensor frames every 1 ms, Ts <= 2 ms, the sensor
+timeout factor 10) and count from the instant the fault's condition is on the wire (a step
+fault: its injection; a ramp or drift: when the reading crosses the threshold).
+
+Thresholds come from the physics of MODEL.md (the spring table 3.4, the supply 3.5, the travel
+2.7, the current saturation 3.2) with margins measured on the fault-free runs
+(``benchmarks/bench_diagnostics.py`` prints the margins left on every built-in scenario).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from bisect import bisect_right
+from dataclasses import dataclass
+
+from hil_common.enums import FaultCode
+from soft_ecu.design_model import DesignModel
+
+
+class Reaction(str, enum.Enum):
+    """What the ECU does when a diagnostic trips (see the module docstring)."""
+
+    DRIVER_OFF = "DRIVER_OFF"
+    CONTROLLED_CLOSE = "CONTROLLED_CLOSE"
+    DEGRADED = "DEGRADED"
+
+
+@dataclass(frozen=True)
+class Diagnostic:
+    """One row of the diagnostics table.
+
+    Attributes:
+        code: the ECU_STATUS.FaultCode name it reports.
+        detects: what it checks.
+        deadline_s: detection deadline [s] from the condition being on the wire.
+        reaction: the safe reaction (``Reaction``).
+        latched: True when only CLEAR_FAULT (with the condition gone) ends it.
+        recovery: how the ECU returns to normal.
+        faults: the injected faults expected to trip it (PLANT_FAULT type[:channel]).
+    """
+
+    code: str
+    detects: str
+    deadline_s: float
+    reaction: Reaction
+    latched: bool
+    recovery: str
+    faults: tuple[str, ...]
+
+
+# -- thresholds (MODEL.md figures and measured fault-free margins) -----------------------------------
+POSITION_MIN_M, POSITION_MAX_M = -0.5e-3, 12.5e-3  #: travel 0..x_max = 12 mm (2.7) plus the LVDT's margin
+P2_MIN_PA = -0.4e6  #: the chamber rings a few hundred Pa below tank at most (docs/faults.md 2.4)
+P2_ABOVE_PS_PA = 1.0e6  #: p2 cannot exceed ps by more than the line's water hammer
+SUPPLY_LOW_PA = 2.5e6  #: soft_ecu.ecu_logic.SUPPLY_LOW_PA: the flow the stroke needs (3.5)
+SUPPLY_HIGH_PA = 7.5e6  #: 1.5 x the nominal 5 MPa (3.5): beyond the valve inversion's design
+CURRENT_MIN_A, CURRENT_MAX_A = -0.3, 2.5  #: the demand saturates at i_max = 2 A (3.2)
+POSITION_RATE_MAX_M_S = 0.6  #: the valve's full flow moves the piston at 0.126 m/s (3.5); a jump is a sensor
+POSITION_RATE_SLACK_M = 0.2e-3  #: per sample, the LVDT's noise and quantisation
+SPRING_MARGIN_N = 250.0  #: force band around the spring's hysteresis (A p2 vs f(x) + b v)
+STOP_ZONE_M = 0.3e-3  #: near an end stop the stop reaction takes any force pushing into it
+VELOCITY_TAU_S = 4e-3  #: low-pass of the position difference (velocity estimate)
+PLAUSIBILITY_S = 0.02  #: the spring residual out of band this long trips
+TRACKING_PA = 1.5e6  #: |p2 - p2*| beyond this ...
+TRACKING_S = 0.08  #: ... this long (the valve not saturated) trips PRESSURE_TRACKING
+CURRENT_ERROR_A = 0.3  #: |i - i*| (both low-passed) beyond this ...
+CURRENT_S = 0.02  #: ... this long trips CURRENT_MISMATCH
+CURRENT_TAU_S = 3e-3  #: low-pass of the current error (the driver's loop settles in about 1.5 ms, 4.3)
+RANGE_SAMPLES = 3  #: range checks: consecutive samples out of range
+CONTROLLED_CLOSE_T_S = 0.5  #: shift time of a controlled closing
+E2E_DEADLINE_S = 0.006  #: 3 consecutive rejected frames at 1 ms, plus a 2 ms sample, plus one frame
+INVALID_FRAMES_TO_FAULT = 3  #: consecutive sensor frames with an invalid raw
+
+_DRIVER_OFF_RECOVERY = "CLEAR_FAULT once the condition is gone: ENGAGED, controller reset"
+_AUTO_RECOVERY = "automatic: normal service as soon as the condition is gone"
+_S = ("POSITION", "CHAMBER_PRESSURE", "SUPPLY_PRESSURE", "VALVE_CURRENT")
+
+#: the diagnostics table, by code (README "The soft ECU's diagnostics" repeats it)
+DIAGNOSTICS: dict[str, Diagnostic] = {d.code: d for d in (
+    Diagnostic("SENSOR_TIMEOUT", "a sensor message missing for sensor_timeout_factor (10) periods", 0.015,
+               Reaction.DRIVER_OFF, True, _DRIVER_OFF_RECOVERY,
+               ("SENSOR_SILENCE",) + tuple(f"SENSOR_FRAME_MISSING:{c}" for c in _S)),
+    Diagnostic("SENSOR_E2E", "3 consecutive sensor frames rejected by E2E (CRC, repeated or skipped counter)",
+               E2E_DEADLINE_S, Reaction.DRIVER_OFF, True, _DRIVER_OFF_RECOVERY,
+               ("SENSOR_CRC_CORRUPT", "SENSOR_COUNTER_FREEZE")),
+    Diagnostic("SENSOR_INVALID", "3 consecutive sensor frames carrying a signal's invalid (all-ones) raw", 0.006,
+               Reaction.DRIVER_OFF, True, _DRIVER_OFF_RECOVERY, tuple(f"SENSOR_INVALID:{c}" for c in _S)),
+    Diagnostic("SUPPLY_LOW", f"supply pressure below {SUPPLY_LOW_PA:g} Pa (the stroke's flow, MODEL.md 3.5)", 0.004,
+               Reaction.DRIVER_OFF, True, _DRIVER_OFF_RECOVERY,
+               ("SUPPLY_STEP", "SUPPLY_RAMP", "SUPPLY_PRESSURE", "SENSOR_STUCK:SUPPLY_PRESSURE")),
+    Diagnostic("SUPPLY_HIGH", f"supply pressure above {SUPPLY_HIGH_PA:g} Pa for {RANGE_SAMPLES} samples", 0.008,
+               Reaction.CONTROLLED_CLOSE, False, _AUTO_RECOVERY,
+               ("SENSOR_OFFSET:SUPPLY_PRESSURE", "SENSOR_GAIN:SUPPLY_PRESSURE")),
+    Diagnostic("POSITION_RANGE", f"position outside [{POSITION_MIN_M:g}, {POSITION_MAX_M:g}] m for {RANGE_SAMPLES} "
+               "samples (travel 0..12 mm, MODEL.md 2.7)", 0.008, Reaction.DRIVER_OFF, True, _DRIVER_OFF_RECOVERY,
+               ("SENSOR_STUCK:POSITION",)),
+    Diagnostic("CHAMBER_PRESSURE_RANGE", f"chamber pressure below {P2_MIN_PA:g} Pa or above ps + "
+               f"{P2_ABOVE_PS_PA:g} Pa for {RANGE_SAMPLES} samples", 0.008, Reaction.DRIVER_OFF, True,
+               _DRIVER_OFF_RECOVERY, ("SENSOR_STUCK:CHAMBER_PRESSURE",)),
+    Diagnostic("CURRENT_RANGE", f"valve current reading outside [{CURRENT_MIN_A:g}, {CURRENT_MAX_A:g}] A for "
+               f"{RANGE_SAMPLES} samples (the demand saturates at 2 A)", 0.008, Reaction.DEGRADED, False,
+               _AUTO_RECOVERY, ("SENSOR_STUCK:VALVE_CURRENT",)),
+    Diagnostic("POSITION_RATE", f"the position reading jumping faster than {POSITION_RATE_MAX_M_S:g} m/s (the "
+               "valve's full flow moves the piston at 0.13 m/s)", 0.004, Reaction.DRIVER_OFF, True,
+               _DRIVER_OFF_RECOVERY, ("SENSOR_OFFSET:POSITION", "POSITION_OFFSET")),
+    Diagnostic("POSITION_PRESSURE_IMPLAUSIBLE", "A p2 outside the spring's band [fc(x), f0(x)] + b v "
+               f"(+- {SPRING_MARGIN_N:g} N) for {PLAUSIBILITY_S:g} s (MODEL.md 2.7, 3.4)",
+               PLAUSIBILITY_S + 0.015, Reaction.DRIVER_OFF, True, _DRIVER_OFF_RECOVERY,
+               ("SENSOR_OFFSET:CHAMBER_PRESSURE", "SENSOR_GAIN:CHAMBER_PRESSURE", "SENSOR_STUCK_LAST:POSITION",
+                "SENSOR_DRIFT:POSITION")),
+    Diagnostic("PRESSURE_TRACKING", f"|p2 - p2*| above {TRACKING_PA:g} Pa for {TRACKING_S:g} s with the valve "
+               "not saturated (the chamber does not follow the command)", TRACKING_S + 0.01, Reaction.DRIVER_OFF,
+               True, _DRIVER_OFF_RECOVERY, ("LINE_BLOCKED", "SPOOL_STUCK")),
+    Diagnostic("CURRENT_MISMATCH", f"|i - i*| above {CURRENT_ERROR_A:g} A for {CURRENT_S:g} s with the driver "
+               "enabled (the coil does not carry the demand)", CURRENT_S + 0.01, Reaction.DRIVER_OFF, True,
+               _DRIVER_OFF_RECOVERY, ("COIL_OPEN", "COIL_SHORT", "SENSOR_OFFSET:VALVE_CURRENT")),
+    Diagnostic("BAD_REQUEST", "a shift request the state cannot serve (not a fault of the plant)", 0.004,
+               Reaction.DEGRADED, False, "the next accepted request", ()),
+)}
+
+#: faults the soft ECU cannot observe by design, and why (the matrix shows them undetected)
+UNOBSERVABLE: dict[str, str] = {
+    "COMMAND_IGNORED": "the plant drops the ECU's commands and holds the last one; nothing the ECU reads "
+                       "changes while the clutch holds (the ECU has no readback of its command)",
+    "AIR_IN_LINE": "a softer line slows the pressure's response; the closed loop compensates it within "
+                   "the tracking band",
+    "CHAMBER_LEAK": "a leak is a flow the pressure loop makes up; position, pressure and current stay "
+                    "consistent",
+    "COIL_TURN_SHORT": "the driver still reaches the current demand; only the force per ampere drops, which "
+                       "the position loop compensates (no force or spool sensor)",
+    "SPOOL_STUCK_HERE": "a spool jammed in the dead zone holds the clutch as commanded until a shift moves the "
+                        "demand (then PRESSURE_TRACKING may trip)",
+    "SENSOR_NOISE": "noise within the plausibility bands is indistinguishable from sensor noise",
+    "SENSOR_STUCK_LAST:SUPPLY_PRESSURE": "the supply is constant in normal service: a frozen reading looks "
+                                         "like a healthy one",
+    "SENSOR_STUCK_LAST:VALVE_CURRENT": "detected only if the demand then moves by more than "
+                                       f"{CURRENT_ERROR_A:g} A (CURRENT_MISMATCH)",
+}
+
+
+def _code(name: str) -> FaultCode:
+    return FaultCode[name]
+
+
+class Diagnostics:
+    """The per-sample plausibility, range and rate checks (one per soft ECU).
+
+    Args:
+        design: the ECU's model of the plant (piston area, friction, spring table).
+        Ts: control sampling time [s].
+
+    After :meth:`sample`, ``fault`` is the code of a DRIVER_OFF diagnostic that holds now (or
+    NONE) and ``degraded`` that of a CONTROLLED_CLOSE or DEGRADED one (or NONE).
+    """
+
+    def __init__(self, design: DesignModel, Ts: float):
+        self.Ts = Ts
+        self.A, self.b = design.A, design.b
+        (self._xs, self._f0), (xc, self._fc) = design.f0_table, design.fc_table
+        if tuple(xc) != tuple(self._xs):
+            raise ValueError("Diagnostics: the spring's branches must share their breakpoints (MODEL.md 3.4)")
+        self._x_top = self._xs[-1]
+        self._a_v = Ts / (VELOCITY_TAU_S + Ts)
+        self._a_i = Ts / (CURRENT_TAU_S + Ts)
+        self._n_plaus = max(1, round(PLAUSIBILITY_S / Ts))
+        self._n_track = max(1, round(TRACKING_S / Ts))
+        self._n_current = max(1, round(CURRENT_S / Ts))
+        self._jump = POSITION_RATE_MAX_M_S * Ts + POSITION_RATE_SLACK_M
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every filter and counter (at CLEAR_FAULT: nothing from before the fault carries over)."""
+        self.fault = self.degraded = FaultCode.NONE
+        self._x_prev = math.nan
+        self._v = self._di = 0.0
+        self._n = [0] * 7  # consecutive samples: x range, p2 range, ps high, i range, spring, tracking, current
+
+    def sample(self, x: float, p2: float, ps: float, i: float, i_demand: float, p2_ref: float,
+               controlling: bool, saturated: bool) -> FaultCode:
+        """Check one sample's readings; returns ``self.fault`` (FaultCode.NONE when none holds).
+
+        Args:
+            x, p2, ps: position [m], chamber and supply pressure [Pa] as read.
+            i: valve current reading [A] (NaN when the catalogue has no current sensor).
+            i_demand: the current demand sent at the previous sample [A].
+            p2_ref: the pressure reference of the previous sample [Pa].
+            controlling: the ECU drove the valve at the previous sample (not INIT, not FAULT).
+            saturated: the valve inversion saturated at the previous sample.
+        """
+        n = self._n
+        fault = _NONE
+        n[0] = n[0] + 1 if not POSITION_MIN_M <= x <= POSITION_MAX_M else 0
+        n[1] = n[1] + 1 if not P2_MIN_PA <= p2 <= ps + P2_ABOVE_PS_PA else 0
+        n[2] = n[2] + 1 if ps > SUPPLY_HIGH_PA else 0
+        n[3] = n[3] + 1 if not CURRENT_MIN_A <= i <= CURRENT_MAX_A and i == i else 0
+        if n[0] >= RANGE_SAMPLES:
+            fault = _POSITION_RANGE
+        elif n[1] >= RANGE_SAMPLES:
+            fault = _P2_RANGE
+        x_prev, self._x_prev = self._x_prev, x
+        if x_prev == x_prev:  # not the first sample
+            dx = x - x_prev
+            if not fault and (dx > self._jump or dx < -self._jump):
+                fault = _POSITION_RATE
+            self._v += self._a_v * (dx / self.Ts - self._v)
+        if controlling:
+            if not fault:
+                fault = self._spring(x, p2)
+            n[5] = n[5] + 1 if not saturated and abs(p2 - p2_ref) > TRACKING_PA else 0
+            if not fault and n[5] >= self._n_track:
+                fault = _TRACKING
+            if i == i:
+                self._di += self._a_i * (i - i_demand - self._di)
+                n[6] = n[6] + 1 if abs(self._di) > CURRENT_ERROR_A else 0
+                if not fault and n[6] >= self._n_current:
+                    fault = _CURRENT
+        else:
+            n[4] = n[5] = n[6] = 0
+            self._di = 0.0
+        self.degraded = _SUPPLY_HIGH if n[2] >= RANGE_SAMPLES else (_CURRENT_RANGE if n[3] >= RANGE_SAMPLES else _NONE)
+        self.fault = fault
+        return fault
+
+    def _spring(self, x: float, p2: float) -> int:
+        """The force balance A p2 = f(x, v) + b v with f within the hysteresis [fc(x), f0(x)] (MODEL.md 2.7)."""
+        xs = self._xs
+        j = min(max(bisect_right(xs, x) - 1, 0), len(xs) - 2)
+        u = min(max((x - xs[j]) / (xs[j + 1] - xs[j]), 0.0), 1.0)
+        f0 = self._f0[j] + u * (self._f0[j + 1] - self._f0[j])
+        fc = self._fc[j] + u * (self._fc[j + 1] - self._fc[j])
+        net = self.A * p2 - self.b * self._v
+        high = net > f0 + SPRING_MARGIN_N and x < self._x_top - STOP_ZONE_M
+        low = net < fc - SPRING_MARGIN_N and x > STOP_ZONE_M
+        n = self._n
+        n[4] = n[4] + 1 if high or low else 0
+        return _SPRING if n[4] >= self._n_plaus else _NONE
+
+    def residual(self, x: float, p2: float) -> float:
+        """How far A p2 - b v lies outside the spring's band at ``x`` [N] (<= 0 inside; for tuning)."""
+        xs = self._xs
+        j = min(max(bisect_right(xs, x) - 1, 0), len(xs) - 2)
+        u = min(max((x - xs[j]) / (xs[j + 1] - xs[j]), 0.0), 1.0)
+        f0 = self._f0[j] + u * (self._f0[j + 1] - self._f0[j])
+        fc = self._fc[j] + u * (self._fc[j + 1] - self._fc[j])
+        net = self.A * p2 - self.b * self._v
+        over = net - f0 if x < self._x_top - STOP_ZONE_M else -math.inf
+        under = fc - net if x > STOP_ZONE_M else -math.inf
+        return max(over, under)
+
+
+_POSITION_RANGE, _P2_RANGE, _POSITION_RATE = _code("POSITION_RANGE"), _code("CHAMBER_PRESSURE_RANGE"), _code("POSITION_RATE")
+_SPRING, _TRACKING, _CURRENT = _code("POSITION_PRESSURE_IMPLAUSIBLE"), _code("PRESSURE_TRACKING"), _code("CURRENT_MISMATCH")
+_SUPPLY_HIGH, _CURRENT_RANGE, _NONE = _code("SUPPLY_HIGH"), _code("CURRENT_RANGE"), FaultCode.NONE
+#: the codes whose reaction is DRIVER_OFF / CONTROLLED_CLOSE / DEGRADED
+DRIVER_OFF_CODES = frozenset(int(_code(d.code)) for d in DIAGNOSTICS.values() if d.reaction is Reaction.DRIVER_OFF)
+CONTROLLED_CLOSE_CODES = frozenset(int(_code(d.code)) for d in DIAGNOSTICS.values()
+                                   if d.reaction is Reaction.CONTROLLED_CLOSE)
+
+
+def table_rows() -> list[dict]:
+    """The table as plain rows (code, detects, deadline_s, reaction, latched, recovery, faults): CSV/JSON-ready."""
+    return [{"code": d.code, "detects": d.detects, "deadline_s": d.deadline_s, "reaction": d.reaction.value,
+             "latched": d.latched, "recovery": d.recovery, "faults": list(d.faults)} for d in DIAGNOSTICS.values()]
