@@ -29,14 +29,14 @@ class _Peaks:
         self._orig = D.Diagnostics.sample
         peaks = self
 
-        def sample(diag, x, p2, ps, i, i_demand, p2_ref, controlling, saturated):
+        def sample(diag, x, p2, ps, i, i_demand, p2_ref, controlling):
             w = getattr(diag, "_windows", None)
             if w is None:
                 w = diag._windows = {k: collections.deque(maxlen=n) for k, n in
                                      (("spring", diag._n_plaus), ("tracking", diag._n_track),
                                       ("current", diag._n_current))}
             x_prev = diag._x_prev
-            out = peaks._orig(diag, x, p2, ps, i, i_demand, p2_ref, controlling, saturated)
+            out = peaks._orig(diag, x, p2, ps, i, i_demand, p2_ref, controlling)
             p = peaks.peak
             p["x_max / POSITION_MAX"] = max(p["x_max / POSITION_MAX"], x / D.POSITION_MAX_M)
             p["x_min / POSITION_MIN"] = max(p["x_min / POSITION_MIN"], x / D.POSITION_MIN_M)
@@ -52,7 +52,7 @@ class _Peaks:
                 if len(w["spring"]) == w["spring"].maxlen:
                     p["spring residual held / margin"] = max(p["spring residual held / margin"],
                                                              min(w["spring"]) / D.SPRING_MARGIN_N)
-                w["tracking"].append(0.0 if saturated else abs(p2 - p2_ref))
+                w["tracking"].append(abs(p2 - p2_ref))
                 if len(w["tracking"]) == w["tracking"].maxlen:
                     p["|p2 - p2*| held / TRACKING"] = max(p["|p2 - p2*| held / TRACKING"],
                                                           min(w["tracking"]) / D.TRACKING_PA)
@@ -107,7 +107,7 @@ def cost() -> None:
     n = 200_000
     t0 = time.perf_counter()
     for k in range(n):
-        diag.sample(0.004 + 1e-7 * (k & 7), 2.2e6, 5e6, 1.3, 1.3, 2.2e6, True, False)
+        diag.sample(0.004 + 1e-7 * (k & 7), 2.2e6, 5e6, 1.3, 1.3, 2.2e6, True)
     dt = (time.perf_counter() - t0) / n
     print(f"\nDiagnostics.sample: {dt * 1e6:.2f} us per call (best case: every check runs, none trips)")
 

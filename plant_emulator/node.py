@@ -192,7 +192,7 @@ class PlantNode(NodeABC):
                 self._freeze_counter(name)
             invalid = [(q, w) for q, w in self._invalid_writers[name] if math.isnan(values[q])]
             if invalid:  # a NaN reading goes out as its signal's invalid raw (written in _mangle)
-                values = {**values, **{q: self.mapping.decoder(name).limits[q][0] for q, _ in invalid}}
+                values = {**values, **{q: sum(self.mapping.decoder(name).limits[q]) / 2 for q, _ in invalid}}
                 self._invalid_now = [w for _, w in invalid]
         return values
 

@@ -85,7 +85,7 @@ STOP_ZONE_M = 0.3e-3  #: near an end stop the stop reaction takes any force push
 VELOCITY_TAU_S = 4e-3  #: low-pass of the position difference (velocity estimate)
 PLAUSIBILITY_S = 0.02  #: the spring residual out of band this long trips
 TRACKING_PA = 1.5e6  #: |p2 - p2*| beyond this ...
-TRACKING_S = 0.08  #: ... this long (the valve not saturated) trips PRESSURE_TRACKING
+TRACKING_S = 0.1  #: ... this long trips PRESSURE_TRACKING (fault-free runs hold 1.07 MPa for 80 ms at most)
 CURRENT_ERROR_A = 0.3  #: |i - i*| (both low-passed) beyond this ...
 CURRENT_S = 0.02  #: ... this long trips CURRENT_MISMATCH
 CURRENT_TAU_S = 3e-3  #: low-pass of the current error (the driver's loop settles in about 1.5 ms, 4.3)
@@ -131,8 +131,8 @@ DIAGNOSTICS: dict[str, Diagnostic] = {d.code: d for d in (
                PLAUSIBILITY_S + 0.015, Reaction.DRIVER_OFF, True, _DRIVER_OFF_RECOVERY,
                ("SENSOR_OFFSET:CHAMBER_PRESSURE", "SENSOR_GAIN:CHAMBER_PRESSURE", "SENSOR_STUCK_LAST:POSITION",
                 "SENSOR_DRIFT:POSITION")),
-    Diagnostic("PRESSURE_TRACKING", f"|p2 - p2*| above {TRACKING_PA:g} Pa for {TRACKING_S:g} s with the valve "
-               "not saturated (the chamber does not follow the command)", TRACKING_S + 0.01, Reaction.DRIVER_OFF,
+    Diagnostic("PRESSURE_TRACKING", f"|p2 - p2*| above {TRACKING_PA:g} Pa for {TRACKING_S:g} s (the chamber "
+               "does not follow the command)", TRACKING_S + 0.01, Reaction.DRIVER_OFF,
                True, _DRIVER_OFF_RECOVERY, ("LINE_BLOCKED", "SPOOL_STUCK")),
     Diagnostic("CURRENT_MISMATCH", f"|i - i*| above {CURRENT_ERROR_A:g} A for {CURRENT_S:g} s with the driver "
                "enabled (the coil does not carry the demand)", CURRENT_S + 0.01, Reaction.DRIVER_OFF, True,
@@ -199,7 +199,7 @@ class Diagnostics:
         self._n = [0] * 7  # consecutive samples: x range, p2 range, ps high, i range, spring, tracking, current
 
     def sample(self, x: float, p2: float, ps: float, i: float, i_demand: float, p2_ref: float,
-               controlling: bool, saturated: bool) -> FaultCode:
+               controlling: bool) -> FaultCode:
         """Check one sample's readings; returns ``self.fault`` (FaultCode.NONE when none holds).
 
         Args:
@@ -208,7 +208,6 @@ class Diagnostics:
             i_demand: the current demand sent at the previous sample [A].
             p2_ref: the pressure reference of the previous sample [Pa].
             controlling: the ECU drove the valve at the previous sample (not INIT, not FAULT).
-            saturated: the valve inversion saturated at the previous sample.
         """
         n = self._n
         fault = _NONE
@@ -229,10 +228,10 @@ class Diagnostics:
         if controlling:
             if not fault:
                 fault = self._spring(x, p2)
-            n[5] = n[5] + 1 if not saturated and abs(p2 - p2_ref) > TRACKING_PA else 0
+            n[5] = n[5] + 1 if abs(p2 - p2_ref) > TRACKING_PA else 0
             if not fault and n[5] >= self._n_track:
                 fault = _TRACKING
-            if i == i:
+            if i == i and not n[3]:  # a reading out of range is CURRENT_RANGE's, not the coil's
                 self._di += self._a_i * (i - i_demand - self._di)
                 n[6] = n[6] + 1 if abs(self._di) > CURRENT_ERROR_A else 0
                 if not fault and n[6] >= self._n_current:

@@ -136,7 +136,7 @@ class EcuNode(NodeABC):
         x, p2, ps = s.get("clutch_position", 0.0), s.get("chamber_pressure", 0.0), s.get("supply_pressure", 0.0)
         was_fault = app.state == EcuState.FAULT
         code = self.diag.sample(x, p2, ps, s.get("valve_current", math.nan), app.i_out, app.p2_ref,
-                                not was_fault and app.state != EcuState.INIT, app.saturated)
+                                not was_fault and app.state != EcuState.INIT)
         app.sample(now_ns * 1e-9, x, p2, ps, self.sensor_fault or code, self.diag.degraded)
         if was_fault and app.state != EcuState.FAULT:
             self.diag.reset()  # CLEAR_FAULT: nothing from before the fault carries over
