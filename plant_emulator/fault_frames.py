@@ -129,7 +129,12 @@ def _spec(kind: FaultKind, channel: Channel | None, **fields) -> FaultSpec | str
     try:
         return FaultSpec(kind, channel, **fields)
     except ValueError as exc:
-        return f"PLANT_FAULT: {exc}"
+        text = str(exc)
+        rate = "FaultValue" if kind is FaultKind.SENSOR_DRIFT else "FaultRampRate"
+        for field, signal in (("magnitude", "FaultValue"), ("rate", rate), ("seed", "FaultSeed"),
+                              ("channel", "FaultChannel")):
+            text = text.replace(f"FaultSpec.{field}:", f"PLANT_FAULT.{signal} ({field}):")
+        return text
 
 
 def _unused(fault: PlantFault, signals: dict[str, float]) -> str | None:
