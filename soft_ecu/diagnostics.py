@@ -75,7 +75,7 @@ class Diagnostic:
 POSITION_MIN_M, POSITION_MAX_M = -0.5e-3, 12.5e-3  #: travel 0..x_max = 12 mm (2.7) plus the LVDT's margin
 P2_MIN_PA = -0.4e6  #: the chamber rings a few hundred Pa below tank at most (docs/faults.md 2.4)
 P2_ABOVE_PS_PA = 1.0e6  #: p2 cannot exceed ps by more than the line's water hammer
-SUPPLY_LOW_PA = 2.5e6  #: soft_ecu.ecu_logic.SUPPLY_LOW_PA: the flow the stroke needs (3.5)
+SUPPLY_LOW_PA = 2.5e6  #: below this the valve cannot deliver the flow the stroke needs (MODEL.md 3.5)
 SUPPLY_HIGH_PA = 7.5e6  #: 1.5 x the nominal 5 MPa (3.5): beyond the valve inversion's design
 CURRENT_MIN_A, CURRENT_MAX_A = -0.3, 2.5  #: the demand saturates at i_max = 2 A (3.2)
 POSITION_RATE_MAX_M_S = 0.6  #: the valve's full flow moves the piston at 0.126 m/s (3.5); a jump is a sensor
@@ -108,14 +108,14 @@ DIAGNOSTICS: dict[str, Diagnostic] = {d.code: d for d in (
                ("SENSOR_CRC_CORRUPT", "SENSOR_COUNTER_FREEZE")),
     Diagnostic("SENSOR_INVALID", "3 consecutive sensor frames carrying a signal's invalid (all-ones) raw", 0.006,
                Reaction.DRIVER_OFF, True, _DRIVER_OFF_RECOVERY, tuple(f"SENSOR_INVALID:{c}" for c in _S)),
-    Diagnostic("SUPPLY_LOW", f"supply pressure below {SUPPLY_LOW_PA:g} Pa (the stroke's flow, MODEL.md 3.5)", 0.004,
+    Diagnostic("SUPPLY_LOW", f"supply pressure below {SUPPLY_LOW_PA:g} Pa (the stroke's flow, docs/model.md 3.5)", 0.004,
                Reaction.DRIVER_OFF, True, _DRIVER_OFF_RECOVERY,
                ("SUPPLY_STEP", "SUPPLY_RAMP", "SUPPLY_PRESSURE", "SENSOR_STUCK:SUPPLY_PRESSURE")),
     Diagnostic("SUPPLY_HIGH", f"supply pressure above {SUPPLY_HIGH_PA:g} Pa for {RANGE_SAMPLES} samples", 0.008,
                Reaction.CONTROLLED_CLOSE, False, _AUTO_RECOVERY,
                ("SENSOR_OFFSET:SUPPLY_PRESSURE", "SENSOR_GAIN:SUPPLY_PRESSURE")),
     Diagnostic("POSITION_RANGE", f"position outside [{POSITION_MIN_M:g}, {POSITION_MAX_M:g}] m for {RANGE_SAMPLES} "
-               "samples (travel 0..12 mm, MODEL.md 2.7)", 0.008, Reaction.DRIVER_OFF, True, _DRIVER_OFF_RECOVERY,
+               "samples (travel 0..12 mm, docs/model.md 2.7)", 0.008, Reaction.DRIVER_OFF, True, _DRIVER_OFF_RECOVERY,
                ("SENSOR_STUCK:POSITION",)),
     Diagnostic("CHAMBER_PRESSURE_RANGE", f"chamber pressure below {P2_MIN_PA:g} Pa or above ps + "
                f"{P2_ABOVE_PS_PA:g} Pa for {RANGE_SAMPLES} samples", 0.008, Reaction.DRIVER_OFF, True,
@@ -127,14 +127,14 @@ DIAGNOSTICS: dict[str, Diagnostic] = {d.code: d for d in (
                "valve's full flow moves the piston at 0.13 m/s)", 0.004, Reaction.DRIVER_OFF, True,
                _DRIVER_OFF_RECOVERY, ("SENSOR_OFFSET:POSITION", "POSITION_OFFSET")),
     Diagnostic("POSITION_PRESSURE_IMPLAUSIBLE", "A p2 outside the spring's band [fc(x), f0(x)] + b v "
-               f"(+- {SPRING_MARGIN_N:g} N) for {PLAUSIBILITY_S:g} s (MODEL.md 2.7, 3.4)",
+               f"(+- {SPRING_MARGIN_N:g} N) for {PLAUSIBILITY_S:g} s (docs/model.md 2.7, 3.4)",
                PLAUSIBILITY_S + 0.015, Reaction.DRIVER_OFF, True, _DRIVER_OFF_RECOVERY,
                ("SENSOR_OFFSET:CHAMBER_PRESSURE", "SENSOR_GAIN:CHAMBER_PRESSURE", "SENSOR_STUCK_LAST:POSITION",
                 "SENSOR_DRIFT:POSITION")),
-    Diagnostic("PRESSURE_TRACKING", f"|p2 - p2*| above {TRACKING_PA:g} Pa for {TRACKING_S:g} s (the chamber "
+    Diagnostic("PRESSURE_TRACKING", f"abs(p2 - p2*) above {TRACKING_PA:g} Pa for {TRACKING_S:g} s (the chamber "
                "does not follow the command)", TRACKING_S + 0.01, Reaction.DRIVER_OFF,
                True, _DRIVER_OFF_RECOVERY, ("LINE_BLOCKED", "SPOOL_STUCK")),
-    Diagnostic("CURRENT_MISMATCH", f"|i - i*| above {CURRENT_ERROR_A:g} A for {CURRENT_S:g} s with the driver "
+    Diagnostic("CURRENT_MISMATCH", f"abs(i - i*) above {CURRENT_ERROR_A:g} A for {CURRENT_S:g} s with the driver "
                "enabled (the coil does not carry the demand)", CURRENT_S + 0.01, Reaction.DRIVER_OFF, True,
                _DRIVER_OFF_RECOVERY, ("COIL_OPEN", "COIL_SHORT", "SENSOR_OFFSET:VALVE_CURRENT")),
     Diagnostic("BAD_REQUEST", "a shift request the state cannot serve (not a fault of the plant)", 0.004,

@@ -34,7 +34,7 @@ from hil_common.shift import KIND_OF_COMMAND, OPEN_FRACTION, SETTLE_FRACTION
 from soft_ecu.control_kernel import law_names
 from soft_ecu.controller import ClutchController
 from soft_ecu.design_model import DesignModel
-from soft_ecu.diagnostics import CONTROLLED_CLOSE_CODES, CONTROLLED_CLOSE_T_S
+from soft_ecu.diagnostics import CONTROLLED_CLOSE_CODES, CONTROLLED_CLOSE_T_S, SUPPLY_LOW_PA  # noqa: F401 (re-exported)
 from soft_ecu.enhanced_law import EnhancedTuning
 from soft_ecu.gains import Gains
 from soft_ecu.reference import BOUNDARY_SLACK_S, ReferenceTrajectory, ShiftProfile, generate_reference
@@ -44,7 +44,6 @@ MIN_SHIFT_TIME_S = 0.05
 MAX_SHIFT_TIME_S = 10.0
 E2E_ERRORS_TO_FAULT = 3
 SETTLE_TAIL_FRACTION = SETTLE_FRACTION
-SUPPLY_LOW_PA = 2.5e6  #: below this the valve cannot deliver the flow the stroke needs (MODEL.md 3.5)
 #: the control laws a ClutchEcu can run: the paper's (MODEL.md 7.7) and the enhanced one (issue 14)
 CONTROLLERS = tuple(law_names())
 

@@ -181,3 +181,14 @@ def test_the_table_covers_every_fault_code_and_names_what_the_ecu_cannot_see():
         assert row.deadline_s > 0 and row.detects and row.recovery
         assert row.latched == (row.reaction is Reaction.DRIVER_OFF)
     assert "COMMAND_IGNORED" in UNOBSERVABLE and "AIR_IN_LINE" in UNOBSERVABLE
+
+
+def test_the_readme_table_is_the_diagnostics_table():
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    rows = {cells[1].strip(): cells for cells in (line.split("|") for line in readme.splitlines())
+            if len(cells) > 4 and cells[1].strip() in DIAGNOSTICS}
+    assert set(rows) == set(DIAGNOSTICS)
+    for code, cells in rows.items():
+        row = DIAGNOSTICS[code]
+        assert (float(cells[3]), cells[4].strip(), cells[5].strip()) == (
+            row.deadline_s, row.reaction.value, "yes" if row.latched else "no"), code
