@@ -261,8 +261,9 @@ class Resolver:
                     self._say(where, f"value map: ECU value {ecu!r} is given to both {names[to_bench[value]]} and "
                               f"{bench_name}")
                     continue
-                if code != UNMAPPED:
-                    to_ecu.setdefault(code, value)  # a bench name sends the first ECU value the map gives it
+                # a bench name sends the first ECU value the map gives it; UNMAPPED (a code the bench has
+                # no name for on this catalogue) sends the first value named OTHER
+                to_ecu.setdefault(code, value)
                 to_bench[value] = code
         if quantity.group in DECODED_GROUPS:
             for raw, label in sorted(choices.items()):

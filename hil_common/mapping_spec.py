@@ -46,7 +46,7 @@ class QuantityBinding:
         if q.kind == "count":
             return f"count modulo {self.modulo}"
         names = {code: name for name, code in q.names}
-        return ", ".join(f"{names[code]}={value:g}" for code, value in sorted(self.to_ecu.items()))
+        return ", ".join(f"{names.get(code, OTHER)}={value:g}" for code, value in sorted(self.to_ecu.items()))
 
     def to_dict(self) -> dict:
         out = {"group": self.quantity.group, "message": self.message, "signal": self.signal, "kind": self.quantity.kind}
@@ -55,7 +55,7 @@ class QuantityBinding:
                        signal_unit=self.conversion.unit)
         if self.to_ecu is not None:
             names = {code: name for name, code in self.quantity.names}
-            out["values"] = {names[c]: v for c, v in sorted(self.to_ecu.items())}
+            out["values"] = {names.get(c, OTHER): v for c, v in sorted(self.to_ecu.items())}
             out["decoded"] = {str(v): names.get(c, OTHER) for v, c in sorted(self.to_bench.items())}
         if self.modulo is not None:
             out["modulo"] = self.modulo

@@ -129,35 +129,44 @@ DIAGNOSTICS: dict[str, Diagnostic] = {d.code: d for d in (
     Diagnostic("POSITION_PRESSURE_IMPLAUSIBLE", "A p2 outside the spring's band [fc(x), f0(x)] + b v "
                f"(+- {SPRING_MARGIN_N:g} N) for {PLAUSIBILITY_S:g} s (docs/model.md 2.7, 3.4)",
                PLAUSIBILITY_S + 0.015, Reaction.DRIVER_OFF, True, _DRIVER_OFF_RECOVERY,
-               ("SENSOR_OFFSET:CHAMBER_PRESSURE", "SENSOR_GAIN:CHAMBER_PRESSURE", "SENSOR_STUCK_LAST:POSITION",
-                "SENSOR_DRIFT:POSITION")),
+               ("SENSOR_OFFSET:CHAMBER_PRESSURE", "SENSOR_GAIN:CHAMBER_PRESSURE", "SENSOR_DRIFT:CHAMBER_PRESSURE",
+                "SENSOR_DRIFT:POSITION", "SENSOR_STUCK_LAST:POSITION", "SENSOR_STUCK_LAST:CHAMBER_PRESSURE")),
     Diagnostic("PRESSURE_TRACKING", f"abs(p2 - p2*) above {TRACKING_PA:g} Pa for {TRACKING_S:g} s (the chamber "
                "does not follow the command)", TRACKING_S + 0.01, Reaction.DRIVER_OFF,
-               True, _DRIVER_OFF_RECOVERY, ("LINE_BLOCKED", "SPOOL_STUCK")),
+               True, _DRIVER_OFF_RECOVERY, ("SPOOL_STUCK", "LINE_BLOCKED", "SPOOL_STUCK_HERE", "COIL_TURN_SHORT")),
     Diagnostic("CURRENT_MISMATCH", f"abs(i - i*) above {CURRENT_ERROR_A:g} A for {CURRENT_S:g} s with the driver "
                "enabled (the coil does not carry the demand)", CURRENT_S + 0.01, Reaction.DRIVER_OFF, True,
-               _DRIVER_OFF_RECOVERY, ("COIL_OPEN", "COIL_SHORT", "SENSOR_OFFSET:VALVE_CURRENT")),
+               _DRIVER_OFF_RECOVERY, ("COIL_OPEN", "COIL_SHORT", "SENSOR_OFFSET:VALVE_CURRENT", "COMMAND_IGNORED",
+                                      "SENSOR_STUCK_LAST:VALVE_CURRENT")),
     Diagnostic("BAD_REQUEST", "a shift request the state cannot serve (not a fault of the plant)", 0.004,
                Reaction.DEGRADED, False, "the next accepted request", ()),
 )}
 
+#: faults that stay latent while the clutch holds and show when a shift moves it: fault -> the code.
+#: Their deadline counts from the next shift request plus LATENT_FRACTION of its shift time T
+#: (the reference's first movement, docs/model.md 8.1).
+LATENT: dict[str, str] = {
+    "SENSOR_STUCK_LAST:POSITION": "POSITION_PRESSURE_IMPLAUSIBLE",
+    "SENSOR_STUCK_LAST:CHAMBER_PRESSURE": "POSITION_PRESSURE_IMPLAUSIBLE",
+    "SENSOR_STUCK_LAST:VALVE_CURRENT": "CURRENT_MISMATCH",
+    "COMMAND_IGNORED": "CURRENT_MISMATCH",
+    "LINE_BLOCKED": "PRESSURE_TRACKING",
+    "SPOOL_STUCK_HERE": "PRESSURE_TRACKING",
+    "COIL_TURN_SHORT": "PRESSURE_TRACKING",
+}
+LATENT_FRACTION = 0.4
+#: faults that grow (a ramp, a drift): their deadline counts from the reading crossing the threshold
+GRADUAL = ("SUPPLY_RAMP", "SENSOR_DRIFT")
+
 #: faults the soft ECU cannot observe by design, and why (the matrix shows them undetected)
 UNOBSERVABLE: dict[str, str] = {
-    "COMMAND_IGNORED": "the plant drops the ECU's commands and holds the last one; nothing the ECU reads "
-                       "changes while the clutch holds (the ECU has no readback of its command)",
     "AIR_IN_LINE": "a softer line slows the pressure's response; the closed loop compensates it within "
                    "the tracking band",
     "CHAMBER_LEAK": "a leak is a flow the pressure loop makes up; position, pressure and current stay "
-                    "consistent",
-    "COIL_TURN_SHORT": "the driver still reaches the current demand; only the force per ampere drops, which "
-                       "the position loop compensates (no force or spool sensor)",
-    "SPOOL_STUCK_HERE": "a spool jammed in the dead zone holds the clutch as commanded until a shift moves the "
-                        "demand (then PRESSURE_TRACKING may trip)",
+                    "consistent (a leak beyond the valve's flow would show as PRESSURE_TRACKING)",
     "SENSOR_NOISE": "noise within the plausibility bands is indistinguishable from sensor noise",
     "SENSOR_STUCK_LAST:SUPPLY_PRESSURE": "the supply is constant in normal service: a frozen reading looks "
                                          "like a healthy one",
-    "SENSOR_STUCK_LAST:VALVE_CURRENT": "detected only if the demand then moves by more than "
-                                       f"{CURRENT_ERROR_A:g} A (CURRENT_MISMATCH)",
 }
 
 

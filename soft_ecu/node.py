@@ -114,6 +114,7 @@ class EcuNode(NodeABC):
         self._bad_frames_in_a_row = {name: 0 for name in self.sensor_messages}
         self._invalid_in_a_row = {name: 0 for name in self.sensor_messages}
         self.diag = Diagnostics(design, Ts)  #: the per-sample checks (soft_ecu.diagnostics)
+        self._fault_out = _fault_codes_carried(self.mapping)
         self._next_sample_ns = 0
         #: status messages with the project's own count signals (ECU_STATUS): the node fills them
         self._counted = [name for name in self.status_messages if set(_OWN_COUNTS) <= set(self.tx[name].encoder.spec.constants)]
@@ -147,7 +148,7 @@ class EcuNode(NodeABC):
             return {"current_demand": app.i_out,
                     "driver_enable": DriverEnable.ON if app.driver_enable else DriverEnable.OFF}
         if name in self.status_messages:
-            return {"ecu_state": app.state, "fault_code": app.fault, "status_request_id": app.request_id,
+            return {"ecu_state": app.state, "fault_code": self._fault_out[app.fault], "status_request_id": app.request_id,
                     "position_ref": app.reference_at(now_ns * 1e-9), "pressure_ref": app.p2_ref,
                     "valve_saturated": NoYes.YES if app.saturated else NoYes.NO}
         return None
@@ -196,6 +197,20 @@ class EcuNode(NodeABC):
     @property
     def state(self) -> EcuState:
         return self.app.state
+
+
+def _fault_codes_carried(mapping: Mapping) -> dict[int, int]:
+    """The code ECU_STATUS sends for each FaultCode: itself where the catalogue carries it; else the
+    catalogue's OTHER value (UNMAPPED) if its mapping names one, else NONE (the state still says FAULT)."""
+    if not mapping.available("fault_code"):
+        return {int(c): int(c) for c in FaultCode}
+    carried = mapping.binding("fault_code").to_ecu
+    fallback = UNMAPPED if UNMAPPED in carried else FaultCode.NONE
+    missing = [c.name for c in FaultCode if c not in carried]
+    if missing:
+        log.info("ECU: the catalogue's %s carries no %s; they are sent as %s", mapping.binding("fault_code").signal,
+                 missing, "its OTHER value" if fallback == UNMAPPED else "NONE")
+    return {int(c): int(c) if c in carried else fallback for c in FaultCode}
 
 
 def _warm_up(design: DesignModel, Ts: float, gains: Gains | None, computation_delay: bool,

@@ -17,7 +17,7 @@ from bench.scenario import from_dict
 from hil_common.bus import embedded_settings
 from hil_common.codec import Codec
 from hil_common.enums import EcuState, FaultCode
-from soft_ecu.diagnostics import DIAGNOSTICS, UNOBSERVABLE, Reaction
+from soft_ecu.diagnostics import DIAGNOSTICS, LATENT, LATENT_FRACTION, UNOBSERVABLE, Reaction
 
 CODEC = Codec()
 OPEN_AT = 0.35  #: the clutch is open (8 mm) and held from about here on
@@ -115,6 +115,26 @@ def test_pressure_tracking_trips_when_a_blocked_line_keeps_the_chamber_from_the_
     assert command["DriverEnable"] == 0
 
 
+@pytest.mark.parametrize("fault", ["COMMAND_IGNORED", "SENSOR_STUCK_LAST:POSITION"])
+def test_a_latent_fault_trips_at_the_next_shift_within_its_deadline(tmp_path, fault):
+    code = LATENT[fault]
+    kind, _, channel = fault.partition(":")
+    shifts = [{"command": "open", "T": 0.4, "dwell": 0.35}, {"command": "close", "T": 0.4, "dwell": 0.3}]
+    timeline = _run(tmp_path, {"at": OPEN_AT, "type": kind, **({"channel": channel} if channel else {})}, shifts)
+    injected, detected, _ = _detection(timeline, code)
+    request = timeline["SHIFT_REQUEST"][1][0]
+    assert request < detected <= request + LATENT_FRACTION * 0.4 + DIAGNOSTICS[code].deadline_s
+    assert all(v["FaultCode"] == 0 for t, v in timeline["ECU_STATUS"] if t < request)
+    if fault != "COMMAND_IGNORED":
+        _driver_off_and_closing(timeline, detected)
+        return
+    # the ECU reacts (FAULT, driver disabled), but a plant that ignores commands ignores that one too:
+    # the clutch stays where the last command left it (no hardware shut-off path in the model)
+    command = _first(timeline, "VALVE_COMMAND", lambda v: True, detected)[1]
+    assert command["DriverEnable"] == 0
+    assert min(v["TruePosition"] for t, v in timeline["PLANT_TRUTH_1"] if t >= detected) > 7e-3
+
+
 def test_supply_high_closes_the_clutch_under_control_refuses_shifts_and_recovers(tmp_path):
     row = DIAGNOSTICS["SUPPLY_HIGH"]
     shifts = [{"command": "open", "T": 0.4, "dwell": 0.8}, {"command": "close", "T": 0.4, "dwell": 0.1},
@@ -180,7 +200,10 @@ def test_the_table_covers_every_fault_code_and_names_what_the_ecu_cannot_see():
     for row in DIAGNOSTICS.values():
         assert row.deadline_s > 0 and row.detects and row.recovery
         assert row.latched == (row.reaction is Reaction.DRIVER_OFF)
-    assert "COMMAND_IGNORED" in UNOBSERVABLE and "AIR_IN_LINE" in UNOBSERVABLE
+    assert "AIR_IN_LINE" in UNOBSERVABLE and "CHAMBER_LEAK" in UNOBSERVABLE
+    named = {f for row in DIAGNOSTICS.values() for f in row.faults}
+    assert set(LATENT) <= named and not set(UNOBSERVABLE) & named
+    assert all(LATENT[f] == code for code, row in DIAGNOSTICS.items() for f in row.faults if f in LATENT)
 
 
 def test_the_readme_table_is_the_diagnostics_table():
@@ -192,3 +215,22 @@ def test_the_readme_table_is_the_diagnostics_table():
         row = DIAGNOSTICS[code]
         assert (float(cells[3]), cells[4].strip(), cells[5].strip()) == (
             row.deadline_s, row.reaction.value, "yes" if row.latched else "no"), code
+
+
+def test_a_catalogue_without_a_code_gets_its_other_value():
+    """The supplier's DiagCode has no POSITION_RANGE: the soft ECU sends its INTERNAL (OTHER) value."""
+    from hil_common.binding import UNMAPPED
+    from hil_common.mapping import load_mapping
+    from soft_ecu.node import _fault_codes_carried
+
+    mapping = load_mapping(Path(__file__).resolve().parents[2] / "dbc" / "mappings" / "supplier_ecu.toml")
+    out = _fault_codes_carried(mapping)
+    assert out[FaultCode.SENSOR_TIMEOUT] == FaultCode.SENSOR_TIMEOUT and out[FaultCode.POSITION_RANGE] == UNMAPPED
+    b = mapping.binding("fault_code")
+    encoder = mapping.encoder(b.message)
+    values = {q: 0 for q in encoder.quantities}
+    values.update({"fault_code": out[FaultCode.POSITION_RANGE], "ecu_state": EcuState.FAULT})
+    decoded = {}
+    for page in encoder.pages or (None,):
+        decoded.update(mapping.decoder(b.message).values(encoder.encode_clipped(values, page)[0]))
+    assert decoded["fault_code"] == UNMAPPED  # read back as a code the bench has no name for
