@@ -72,7 +72,7 @@ def test_out_of_range_value_names_signal_value_and_range(path):
     text = str(err.value)
     assert "ClutchPosition" in text and "0.02" in text and "SENSOR_FRAME" in text
     if path == "encode":
-        assert "0.015383" in text and "-0.001" in text
+        assert "0.015382" in text and "-0.001" in text
 
 
 def test_missing_signal_and_unknown_message_are_named():

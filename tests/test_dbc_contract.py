@@ -76,7 +76,8 @@ def test_every_message_and_signal_is_commented_and_enumerations_have_tables():
                 assert s.choices, f"{m.name}.{s.name} looks enumerated but has no value table"
             if s.unit is None or s.unit == "":
                 assert s.choices or s.name.endswith(("Counter", "Crc", "Id")) or s.name in COUNTS | {
-                    "FaultValue", "StatusRequestId", "ShiftRequestId", "SyncPhase", "AckPlantPhase", "AckEcuPhase",
+                    "FaultValue", "FaultSeed", "StatusRequestId", "ShiftRequestId", "SyncPhase", "AckPlantPhase",
+                    "AckEcuPhase",
                 }, f"{m.name}.{s.name} has neither a unit nor a value table"
 
 
