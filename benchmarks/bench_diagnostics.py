@@ -35,7 +35,7 @@ class _Peaks:
                 w = diag._windows = {k: collections.deque(maxlen=n) for k, n in
                                      (("spring", diag._n_plaus), ("tracking", diag._n_track),
                                       ("current", diag._n_current))}
-            x_prev = diag._x_prev
+            x_prev = diag.x_prev
             out = peaks._orig(diag, x, p2, ps, i, i_demand, p2_ref, controlling)
             p = peaks.peak
             p["x_max / POSITION_MAX"] = max(p["x_max / POSITION_MAX"], x / D.POSITION_MAX_M)
@@ -57,7 +57,7 @@ class _Peaks:
                     p["|p2 - p2*| held / TRACKING"] = max(p["|p2 - p2*| held / TRACKING"],
                                                           min(w["tracking"]) / D.TRACKING_PA)
                 if i == i:
-                    w["current"].append(abs(diag._di))
+                    w["current"].append(abs(diag.current_error))
                     if len(w["current"]) == w["current"].maxlen:
                         p["|i - i*| held / CURRENT_ERROR"] = max(p["|i - i*| held / CURRENT_ERROR"],
                                                                  min(w["current"]) / D.CURRENT_ERROR_A)

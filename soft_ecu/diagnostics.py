@@ -33,10 +33,12 @@ from __future__ import annotations
 
 import enum
 import math
-from bisect import bisect_right
 from dataclasses import dataclass
 
+import numpy as np
+
 from hil_common.enums import FaultCode
+from soft_ecu import diagnostics_kernel as K
 from soft_ecu.design_model import DesignModel
 
 
@@ -175,7 +177,7 @@ def _code(name: str) -> FaultCode:
 
 
 class Diagnostics:
-    """The per-sample plausibility, range and rate checks (one per soft ECU).
+    """The per-sample plausibility, range and rate checks (one per soft ECU; compiled step).
 
     Args:
         design: the ECU's model of the plant (piston area, friction, spring table).
@@ -186,26 +188,30 @@ class Diagnostics:
     """
 
     def __init__(self, design: DesignModel, Ts: float):
-        self.Ts = Ts
-        self.A, self.b = design.A, design.b
-        (self._xs, self._f0), (xc, self._fc) = design.f0_table, design.fc_table
-        if tuple(xc) != tuple(self._xs):
+        (xs, f0), (xc, fc) = design.f0_table, design.fc_table
+        if tuple(xc) != tuple(xs):
             raise ValueError("Diagnostics: the spring's branches must share their breakpoints (MODEL.md 3.4)")
-        self._x_top = self._xs[-1]
-        self._a_v = Ts / (VELOCITY_TAU_S + Ts)
-        self._a_i = Ts / (CURRENT_TAU_S + Ts)
-        self._n_plaus = max(1, round(PLAUSIBILITY_S / Ts))
-        self._n_track = max(1, round(TRACKING_S / Ts))
-        self._n_current = max(1, round(CURRENT_S / Ts))
-        self._jump = POSITION_RATE_MAX_M_S * Ts + POSITION_RATE_SLACK_M
+        self.Ts = Ts
+        self._tab = np.array([xs, f0, fc], dtype=float)
+        self._xs, self._f0, self._fc = self._tab
+        given = {**_THRESHOLDS, **{c.name: float(c) for c in FaultCode}}
+        prm = np.array([given.get(name, 0.0) for name in K.PARAMS])
+        prm[K.P_TS], prm[K.P_A], prm[K.P_B] = Ts, design.A, design.b
+        prm[K.P_AV], prm[K.P_AI] = Ts / (VELOCITY_TAU_S + Ts), Ts / (CURRENT_TAU_S + Ts)
+        prm[K.P_N_PLAUS] = self._n_plaus = max(1, round(PLAUSIBILITY_S / Ts))
+        prm[K.P_N_TRACK] = self._n_track = max(1, round(TRACKING_S / Ts))
+        prm[K.P_N_CURRENT] = self._n_current = max(1, round(CURRENT_S / Ts))
+        prm[K.P_JUMP] = self._jump = POSITION_RATE_MAX_M_S * Ts + POSITION_RATE_SLACK_M
+        prm[K.P_X_TOP] = xs[-1]
+        self._prm = prm
+        self._st = K.new_state()
+        self.sample(0.0, 4e5, 5e6, 1.0, 1.0, 4e5, True)  # compiled (or loaded from numba's cache) now
         self.reset()
 
     def reset(self) -> None:
         """Forget every filter and counter (at CLEAR_FAULT: nothing from before the fault carries over)."""
         self.fault = self.degraded = FaultCode.NONE
-        self._x_prev = math.nan
-        self._v = self._di = 0.0
-        self._n = [0] * 7  # consecutive samples: x range, p2 range, ps high, i range, spring, tracking, current
+        self._st[:] = K.new_state()
 
     def sample(self, x: float, p2: float, ps: float, i: float, i_demand: float, p2_ref: float,
                controlling: bool) -> FaultCode:
@@ -218,65 +224,30 @@ class Diagnostics:
             p2_ref: the pressure reference of the previous sample [Pa].
             controlling: the ECU drove the valve at the previous sample (not INIT, not FAULT).
         """
-        n = self._n
-        fault = _NONE
-        n[0] = n[0] + 1 if not POSITION_MIN_M <= x <= POSITION_MAX_M else 0
-        n[1] = n[1] + 1 if not P2_MIN_PA <= p2 <= ps + P2_ABOVE_PS_PA else 0
-        n[2] = n[2] + 1 if ps > SUPPLY_HIGH_PA else 0
-        n[3] = n[3] + 1 if not CURRENT_MIN_A <= i <= CURRENT_MAX_A and i == i else 0
-        if n[0] >= RANGE_SAMPLES:
-            fault = _POSITION_RANGE
-        elif n[1] >= RANGE_SAMPLES:
-            fault = _P2_RANGE
-        x_prev, self._x_prev = self._x_prev, x
-        if x_prev == x_prev:  # not the first sample
-            dx = x - x_prev
-            if not fault and (dx > self._jump or dx < -self._jump):
-                fault = _POSITION_RATE
-            self._v += self._a_v * (dx / self.Ts - self._v)
-        if controlling:
-            if not fault:
-                fault = self._spring(x, p2)
-            n[5] = n[5] + 1 if abs(p2 - p2_ref) > TRACKING_PA else 0
-            if not fault and n[5] >= self._n_track:
-                fault = _TRACKING
-            if i == i and not n[3]:  # a reading out of range is CURRENT_RANGE's, not the coil's
-                self._di += self._a_i * (i - i_demand - self._di)
-                n[6] = n[6] + 1 if abs(self._di) > CURRENT_ERROR_A else 0
-                if not fault and n[6] >= self._n_current:
-                    fault = _CURRENT
-        else:
-            n[4] = n[5] = n[6] = 0
-            self._di = 0.0
-        self.degraded = _SUPPLY_HIGH if n[2] >= RANGE_SAMPLES else (_CURRENT_RANGE if n[3] >= RANGE_SAMPLES else _NONE)
-        self.fault = fault
-        return fault
+        r = _step(self._st, self._prm, self._tab, x, p2, ps, i, i_demand, p2_ref, controlling)
+        if r:
+            self.fault, self.degraded = _BY_VALUE[r & 255], _BY_VALUE[r >> 8]
+            return self.fault
+        self.fault = self.degraded = _NONE
+        return _NONE
 
-    def _spring(self, x: float, p2: float) -> int:
-        """The force balance A p2 = f(x, v) + b v with f within the hysteresis [fc(x), f0(x)] (MODEL.md 2.7)."""
-        xs = self._xs
-        j = min(max(bisect_right(xs, x) - 1, 0), len(xs) - 2)
-        u = min(max((x - xs[j]) / (xs[j + 1] - xs[j]), 0.0), 1.0)
-        f0 = self._f0[j] + u * (self._f0[j + 1] - self._f0[j])
-        fc = self._fc[j] + u * (self._fc[j + 1] - self._fc[j])
-        net = self.A * p2 - self.b * self._v
-        high = net > f0 + SPRING_MARGIN_N and x < self._x_top - STOP_ZONE_M
-        low = net < fc - SPRING_MARGIN_N and x > STOP_ZONE_M
-        n = self._n
-        n[4] = n[4] + 1 if high or low else 0
-        return _SPRING if n[4] >= self._n_plaus else _NONE
+    @property
+    def x_prev(self) -> float:
+        """The position read at the last sample (NaN before the first) [m]."""
+        return float(self._st[K.S_X_PREV])
+
+    @property
+    def current_error(self) -> float:
+        """The low-passed i - i* [A]."""
+        return float(self._st[K.S_DI])
 
     def residual(self, x: float, p2: float) -> float:
         """How far A p2 - b v lies outside the spring's band at ``x`` [N] (<= 0 inside; for tuning)."""
-        xs = self._xs
-        j = min(max(bisect_right(xs, x) - 1, 0), len(xs) - 2)
-        u = min(max((x - xs[j]) / (xs[j + 1] - xs[j]), 0.0), 1.0)
-        f0 = self._f0[j] + u * (self._f0[j + 1] - self._f0[j])
-        fc = self._fc[j] + u * (self._fc[j + 1] - self._fc[j])
-        net = self.A * p2 - self.b * self._v
-        over = net - f0 if x < self._x_top - STOP_ZONE_M else -math.inf
+        f0, fc = float(np.interp(x, self._xs, self._f0)), float(np.interp(x, self._xs, self._fc))
+        net = self._prm[K.P_A] * p2 - self._prm[K.P_B] * self._st[K.S_V]
+        over = net - f0 if x < self._prm[K.P_X_TOP] - STOP_ZONE_M else -math.inf
         under = fc - net if x > STOP_ZONE_M else -math.inf
-        return max(over, under)
+        return float(max(over, under))
 
 
 _POSITION_RANGE, _P2_RANGE, _POSITION_RATE = _code("POSITION_RANGE"), _code("CHAMBER_PRESSURE_RANGE"), _code("POSITION_RATE")
@@ -286,6 +257,9 @@ _SUPPLY_HIGH, _CURRENT_RANGE, _NONE = _code("SUPPLY_HIGH"), _code("CURRENT_RANGE
 DRIVER_OFF_CODES = frozenset(int(_code(d.code)) for d in DIAGNOSTICS.values() if d.reaction is Reaction.DRIVER_OFF)
 CONTROLLED_CLOSE_CODES = frozenset(int(_code(d.code)) for d in DIAGNOSTICS.values()
                                    if d.reaction is Reaction.CONTROLLED_CLOSE)
+_BY_VALUE = {int(c): c for c in FaultCode}
+_step = K.step
+_THRESHOLDS = {k: float(v) for k, v in globals().items() if k in K.PARAMS and isinstance(v, (int, float))}
 
 
 def table_rows() -> list[dict]:

@@ -14,7 +14,10 @@ State machine (``EcuState``, ``FaultCode`` and ``ShiftCommand`` are the DBC's va
 
     INIT --sensors valid--> ENGAGED --OPEN--> OPENING --x* at x_open--> OPEN --CLOSE--> CLOSING --x* at 0--> ENGAGED
                             ENGAGED --FULL_SHIFT--> OPENING --0.45 T--> CLOSING --end--> ENGAGED
-    any --sensor timeout / 3 consecutive E2E errors / ps below limit--> FAULT --CLEAR_FAULT and sensors valid--> ENGAGED
+    any --sensor timeout / 3 consecutive E2E errors / ps below limit / a DRIVER_OFF diagnostic--> FAULT
+    FAULT --CLEAR_FAULT with the condition gone--> ENGAGED
+    a CONTROLLED_CLOSE diagnostic: OPEN or OPENING --> CLOSING (CONTROLLED_CLOSE_T_S); OPEN/FULL_SHIFT refused while it lasts
+    a DEGRADED diagnostic: OPEN/FULL_SHIFT refused while it lasts (soft_ecu.diagnostics)
 
 A request that the current state cannot serve (OPEN while open or moving, CLOSE while engaged,
 a shift time out of range) is refused: the state is unchanged and ECU_STATUS reports

@@ -7,10 +7,14 @@ multiplexed pages in turn. Requests from the bench are served by the state machi
 VALVE_COMMAND, ECU_STATUS and SHIFT_REQUEST; on a supplier's, whatever its mapping binds the
 quantities to (several sensor messages, each with its own period, are merged).
 
-Safe reaction: a timeout of any sensor message, or E2E_ERRORS_TO_FAULT consecutive rejected frames
-of one (CRC error, repeated counter, wrong sequence), latches FAULT (code SENSOR_TIMEOUT or
-SENSOR_E2E) and the valve driver is disabled; a CLEAR_FAULT request with valid sensors returns to
-ENGAGED. A sample without a fresh frame of a protected sensor message counts AUTOSAR's NONEWDATA.
+Safe reaction: a timeout of any sensor message, E2E_ERRORS_TO_FAULT consecutive rejected frames
+of one (CRC error, repeated counter, wrong sequence), or INVALID_FRAMES_TO_FAULT consecutive frames
+carrying a signal's invalid raw latch FAULT (code SENSOR_TIMEOUT, SENSOR_E2E or SENSOR_INVALID) and
+the valve driver is disabled; a CLEAR_FAULT request with valid sensors returns to ENGAGED. Every
+sample the readings also go through :class:`soft_ecu.diagnostics.Diagnostics` (ranges, rates, the
+spring's force balance, pressure tracking, current against demand), whose verdict the state
+machine acts on (the table and the reactions: :data:`soft_ecu.diagnostics.DIAGNOSTICS`). A sample
+without a fresh frame of a protected sensor message counts AUTOSAR's NONEWDATA.
 
 Robustness: a frame is checked whole before it is used (a request the state machine cannot
 serve is answered with BAD_REQUEST); references and commands the control law computes beyond
