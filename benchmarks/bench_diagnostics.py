@@ -104,12 +104,13 @@ def margins() -> None:
 
 def cost() -> None:
     diag = D.Diagnostics(DesignModel(), 0.002)
-    n = 200_000
-    t0 = time.perf_counter()
-    for k in range(n):
-        diag.sample(0.004 + 1e-7 * (k & 7), 2.2e6, 5e6, 1.3, 1.3, 2.2e6, True)
-    dt = (time.perf_counter() - t0) / n
-    print(f"\nDiagnostics.sample: {dt * 1e6:.2f} us per call (best case: every check runs, none trips)")
+    n, best = 50_000, float("inf")
+    for _ in range(7):
+        t0 = time.perf_counter()
+        for k in range(n):
+            diag.sample(0.004 + 1e-7 * (k & 7), 2.2e6, 5e6, 1.3, 1.3, 2.2e6, True)
+        best = min(best, (time.perf_counter() - t0) / n)
+    print(f"\nDiagnostics.sample: {best * 1e6:.2f} us per call, best of 7 x {n} (every check runs, none trips)")
 
 
 if __name__ == "__main__":

@@ -115,6 +115,7 @@ class PlantNode(NodeABC):
                                         and self.mapping.binding(q).message == name]
                                  for name in self.sensor_messages}
         self._invalid_now: list = []  #: writers of the frame being sent (NaN readings)
+        self._invalid_on = False  #: a SENSOR_INVALID fault is active (only then a reading can be NaN)
 
     def _set_periods(self, sensor_s: float | None, truth_s: float | None, sensor_what: str, truth_what: str) -> None:
         """Give every sensor message ``sensor_s`` and every truth message ``truth_s`` (None: keep its own)."""
@@ -190,7 +191,7 @@ class PlantNode(NodeABC):
                 return None
             if self.fault == PlantFault.SENSOR_COUNTER_FREEZE:
                 self._freeze_counter(name)
-            invalid = [(q, w) for q, w in self._invalid_writers[name] if math.isnan(values[q])]
+            invalid = self._invalid_on and [(q, w) for q, w in self._invalid_writers[name] if math.isnan(values[q])]
             if invalid:  # a NaN reading goes out as its signal's invalid raw (written in _mangle)
                 values = {**values, **{q: sum(self.mapping.decoder(name).limits[q]) / 2 for q, _ in invalid}}
                 self._invalid_now = [w for _, w in invalid]
@@ -359,6 +360,7 @@ class PlantNode(NodeABC):
             self.plant.inject(request.spec)
             self._plant_faults = [f for f in self._plant_faults if f != request.fault] + [request.fault]
         self._values = None
+        self._invalid_on = any(f.spec.kind is FaultKind.SENSOR_INVALID for f in self.plant.active_faults)
         what = "cleared" if request.clear else "injected"
         log.warning("PLANT: fault %s %s (%s)", request.fault.name, what, request.spec or f"value {request.value:g}")
 
