@@ -7,10 +7,14 @@ multiplexed pages in turn. Requests from the bench are served by the state machi
 VALVE_COMMAND, ECU_STATUS and SHIFT_REQUEST; on a supplier's, whatever its mapping binds the
 quantities to (several sensor messages, each with its own period, are merged).
 
-Safe reaction: a timeout of any sensor message, or E2E_ERRORS_TO_FAULT consecutive rejected frames
-of one (CRC error, repeated counter, wrong sequence), latches FAULT (code SENSOR_TIMEOUT or
-SENSOR_E2E) and the valve driver is disabled; a CLEAR_FAULT request with valid sensors returns to
-ENGAGED. A sample without a fresh frame of a protected sensor message counts AUTOSAR's NONEWDATA.
+Safe reaction: a timeout of any sensor message, E2E_ERRORS_TO_FAULT consecutive rejected frames
+of one (CRC error, repeated counter, wrong sequence), or INVALID_FRAMES_TO_FAULT consecutive frames
+carrying a signal's invalid raw latch FAULT (code SENSOR_TIMEOUT, SENSOR_E2E or SENSOR_INVALID) and
+the valve driver is disabled; a CLEAR_FAULT request with valid sensors returns to ENGAGED. Every
+sample the readings also go through :class:`soft_ecu.diagnostics.Diagnostics` (ranges, rates, the
+spring's force balance, pressure tracking, current against demand), whose verdict the state
+machine acts on (the table and the reactions: :data:`soft_ecu.diagnostics.DIAGNOSTICS`). A sample
+without a fresh frame of a protected sensor message counts AUTOSAR's NONEWDATA.
 
 Robustness: a frame is checked whole before it is used (a request the state machine cannot
 serve is answered with BAD_REQUEST); references and commands the control law computes beyond
@@ -36,6 +40,7 @@ from hil_common.mapping import Mapping
 from hil_common.node import NodeABC, Phase
 from hil_common.quantities import COMMANDS, REQUEST, SENSORS, STATUS
 from soft_ecu.design_model import DesignModel
+from soft_ecu.diagnostics import INVALID_FRAMES_TO_FAULT, Diagnostics
 from soft_ecu.ecu_logic import CONTROLLERS, E2E_ERRORS_TO_FAULT, ClutchEcu, EcuState, shift_trajectory
 from soft_ecu.gains import Gains
 
@@ -111,6 +116,9 @@ class EcuNode(NodeABC):
         self.sensors: dict[str, float] = {}  #: the last valid value of every sensor quantity
         self.sensor_fault = FaultCode.NONE
         self._bad_frames_in_a_row = {name: 0 for name in self.sensor_messages}
+        self._invalid_in_a_row = {name: 0 for name in self.sensor_messages}
+        self.diag = Diagnostics(design, Ts)  #: the per-sample checks (soft_ecu.diagnostics)
+        self._fault_out = _fault_codes_carried(self.mapping)
         self._next_sample_ns = 0
         #: status messages with the project's own count signals (ECU_STATUS): the node fills them
         self._counted = [name for name in self.status_messages if set(_OWN_COUNTS) <= set(self.tx[name].encoder.spec.constants)]
@@ -129,9 +137,14 @@ class EcuNode(NodeABC):
         measured = all(q in self.sensors for q in NEEDED_SENSORS)
         if not measured and self.sensor_fault == FaultCode.NONE:
             return  # nothing measured yet: keep the rest current
-        s = self.sensors
-        self.app.sample(now_ns * 1e-9, s.get("clutch_position", 0.0), s.get("chamber_pressure", 0.0),
-                        s.get("supply_pressure", 0.0), self.sensor_fault)
+        s, app = self.sensors, self.app
+        x, p2, ps = s.get("clutch_position", 0.0), s.get("chamber_pressure", 0.0), s.get("supply_pressure", 0.0)
+        was_fault = app.state == EcuState.FAULT
+        code = self.diag.sample(x, p2, ps, s.get("valve_current", math.nan), app.i_out, app.p2_ref,
+                                not was_fault and app.state != EcuState.INIT)
+        app.sample(now_ns * 1e-9, x, p2, ps, self.sensor_fault or code, self.diag.degraded)
+        if was_fault and app.state != EcuState.FAULT:
+            self.diag.reset()  # CLEAR_FAULT: nothing from before the fault carries over
 
     def _compose(self, name: str, now_ns: int) -> dict[str, float] | None:
         app = self.app
@@ -139,7 +152,7 @@ class EcuNode(NodeABC):
             return {"current_demand": app.i_out,
                     "driver_enable": DriverEnable.ON if app.driver_enable else DriverEnable.OFF}
         if name in self.status_messages:
-            return {"ecu_state": app.state, "fault_code": app.fault, "status_request_id": app.request_id,
+            return {"ecu_state": app.state, "fault_code": self._fault_out[app.fault], "status_request_id": app.request_id,
                     "position_ref": app.reference_at(now_ns * 1e-9), "pressure_ref": app.p2_ref,
                     "valve_saturated": NoYes.YES if app.saturated else NoYes.NO}
         return None
@@ -158,11 +171,17 @@ class EcuNode(NodeABC):
     def _on_message(self, name: str, values: dict[str, float], now_ns: int) -> None:
         if name in self.sensor_messages:
             self.sensors.update(values)
-            self._bad_frames_in_a_row[name] = 0
+            self._bad_frames_in_a_row[name] = self._invalid_in_a_row[name] = 0
             self.sensor_fault = FaultCode.NONE  # the app's FAULT state stays latched until CLEAR_FAULT
         elif name in self.request_messages:
             command = values.get("shift_command", ShiftCommand.NONE)
             self.app.request(int(command), values.get("shift_time", 0.0), int(values.get("request_id", 0)))
+
+    def _on_rejected(self, name: str, kind: str, detail: str, now_ns: int) -> None:
+        if name in self.sensor_messages and kind == "out of range":  # only the invalid raw lies beyond the range
+            self._invalid_in_a_row[name] += 1
+            if self._invalid_in_a_row[name] >= INVALID_FRAMES_TO_FAULT:
+                self.sensor_fault = FaultCode.SENSOR_INVALID
 
     def _on_timeout(self, name: str, now_ns: int) -> None:
         if name in self.sensor_messages:
@@ -182,6 +201,20 @@ class EcuNode(NodeABC):
     @property
     def state(self) -> EcuState:
         return self.app.state
+
+
+def _fault_codes_carried(mapping: Mapping) -> dict[int, int]:
+    """The code ECU_STATUS sends for each FaultCode: itself where the catalogue carries it; else the
+    catalogue's OTHER value (UNMAPPED) if its mapping names one, else NONE (the state still says FAULT)."""
+    if not mapping.available("fault_code"):
+        return {int(c): int(c) for c in FaultCode}
+    carried = mapping.binding("fault_code").to_ecu
+    fallback = UNMAPPED if UNMAPPED in carried else FaultCode.NONE
+    missing = [c.name for c in FaultCode if c not in carried]
+    if missing:
+        log.info("ECU: the catalogue's %s carries no %s; they are sent as %s", mapping.binding("fault_code").signal,
+                 missing, "its OTHER value" if fallback == UNMAPPED else "NONE")
+    return {int(c): int(c) if c in carried else fallback for c in FaultCode}
 
 
 def _warm_up(design: DesignModel, Ts: float, gains: Gains | None, computation_delay: bool,
