@@ -254,8 +254,12 @@ def test_files_that_are_not_a_mapping_or_catalogue(tmp_path):
     assert str(err.value).startswith(f"{bad}: not a TOML mapping:") and "\n" not in str(err.value)
     with pytest.raises(MappingError, match="no such mapping file"):
         load_mapping(tmp_path / "nope.toml", SUPPLIER_DBC)
-    with pytest.raises(MappingError, match="no mapping given"):
+    with pytest.raises(CatalogueError, match="x.dbc: no such file"):  # said before the missing mapping
         load_mapping(None, tmp_path / "x.dbc")
+    copy = tmp_path / "copy.dbc"
+    copy.write_bytes(Path(SUPPLIER_DBC).read_bytes())
+    with pytest.raises(MappingError, match="no mapping given"):  # a catalogue without a packaged mapping
+        load_mapping(None, copy)
     notes = tmp_path / "notes.dbc"
     notes.write_text("hello\n")
     good = tmp_path / "good.toml"
