@@ -1,7 +1,9 @@
 """Metrics and verdicts computed from bus frames alone, as a bench wired to a real ECU would.
 
-The live run and ``clutch-bench report`` both call :func:`evaluate` on the list of frames
-(the live run from memory, the report from the log), so they cannot disagree.
+The live run and ``clutch-bench report`` both feed their frames one by one to the same
+accumulator (:class:`bench.metric_stream.RunAccumulator`: the live run as the recorder logs each
+frame, the report as it reads the log; :func:`evaluate` for a list of frames), so they cannot
+disagree, and a run's memory does not grow with its length.
 
 Frames are decoded through the scenario's mapping (:mod:`hil_common.mapping`), so the figures are
 the same whatever the ECU's catalogue: quantities in SI units and the bench's codes, whichever
@@ -26,15 +28,15 @@ from typing import Iterable
 
 import numpy as np
 
-from bench.expected import X_OPEN, expected_shift
-from bench.indexes import shift_indexes, tracking_error
+from bench.metric_stream import RunAccumulator
 from bench.recorder import Frame
 from bench.scenario import Scenario
 from hil_common.binding import UNMAPPED
 from hil_common.codec import Codec
 from hil_common.enums import FaultCode, names
 from hil_common.mapping import Mapping
-from hil_common.shift import DURATION_FRACTION, KIND_OF_COMMAND, SETTLE_FRACTION
+from hil_common.shift import DURATION_FRACTION, SETTLE_FRACTION
+from bench.shift_window import ShiftRecord, ShiftWindow  # noqa: F401  (ShiftRecord: its old home)
 
 TIMEOUT_FACTOR = 10.0
 END_TOLERANCE_S = 0.01  #: a log may end this much before a shift's settling time and still cover it
@@ -140,121 +142,39 @@ def expected_periods(scenario: Scenario, codec: Codec | None = None) -> dict[str
     return dict(scenario.periods)
 
 
-def message_metrics(decoded: Decoded, periods: dict[str, float], t_start: float, t_end: float,
-                    mapping: Mapping, timeout_factor: float = TIMEOUT_FACTOR) -> dict[str, dict]:
-    """Per periodic message: counts, rate, cycle statistics, timeouts, E2E counts."""
-    out = {}
-    for name, period in sorted(periods.items()):
-        s = decoded.get(name)
-        t = s.t if s is not None else np.array([])
-        limit = timeout_factor * period
-        edges = np.concatenate(([t_start], t, [t_end]))
-        gaps = np.diff(edges)
-        timeouts = int(np.sum(gaps > limit + 1e-9))
-        dt = np.diff(t)
-        entry = {"period_s": period, "frames": int(t.size), "timeouts": timeouts,
-                 "rate_hz": float((t.size - 1) / (t[-1] - t[0])) if t.size > 1 and t[-1] > t[0] else 0.0,
-                 "cycle_mean_s": float(dt.mean()) if dt.size else None,
-                 "cycle_std_s": float(dt.std(ddof=1)) if dt.size > 1 else None,
-                 "cycle_min_s": float(dt.min()) if dt.size else None,
-                 "cycle_max_s": float(dt.max()) if dt.size else None}
-        spec = mapping.messages.get(name)
-        if spec is not None and spec.e2e is not None:
-            receiver = mapping.decoder(name).e2e  # a fresh receiver: the log's own sequence
-            for payload in (s.payloads if s is not None else []):
-                receiver.check(payload)
-            c = receiver.counters
-            entry["e2e"] = {"profile": spec.e2e.profile, "ok": c.ok, "crc_errors": c.crc_errors,
-                            "repeated": c.repeated, "jumps": c.jumps, "lost_frames": c.lost_frames,
-                            "wrong_sequence": c.wrong_sequence, "errors": c.errors}
-        out[name] = entry
-    return out
-
-
-def _held(t_query: np.ndarray, t: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Zero-order hold of (t, y) at the query times (NaN before the first sample)."""
-    idx = np.searchsorted(t, t_query + 1e-12, side="right") - 1
-    out = np.where(idx >= 0, y[np.clip(idx, 0, None)], np.nan)
-    return out
-
-
-@dataclass
-class ShiftRecord:
-    """What the bench knows of one request."""
-
-    index: int
-    request_id: int
-    kind: str
-    T: float
-    t_request: float
-    thresholds: dict[str, float] = field(default_factory=dict)
-    t_until: float = math.inf  #: the next request (end of this shift's evaluation)
-    expected: tuple[str, float] | None = None  #: (kind, T) the scenario asked for, when it names this shift
-
-
-def _requests(decoded: Decoded, scenario: Scenario) -> list[ShiftRecord]:
-    commands = decoded.quantity("shift_command")
-    if commands is None:
-        return []
-    t_req, command = commands
-    T = decoded.quantity("shift_time")
-    ids = decoded.quantity("request_id")
-    records = []
-    for k in range(t_req.size):
-        kind = KIND_OF_COMMAND.get(int(command[k]))
-        if kind is None:
-            continue
-        n = len(records)
-        step = scenario.shifts[n] if n < len(scenario.shifts) else None
-        thresholds = step.thresholds if step is not None else dict(scenario.thresholds)
-        records.append(ShiftRecord(n, int(ids[1][k]) if ids is not None else n + 1, kind,
-                                   float(T[1][k]) if T is not None else (step.T if step else math.nan),
-                                   float(t_req[k]), thresholds,
-                                   expected=(step.command, step.T) if step is not None else None))
-    for this, following in zip(records, records[1:]):
-        this.t_until = following.t_request
-    return records
-
 
 def absent_reason(mapping: Mapping, quantity: str) -> str:
     """Why a figure is not available: the quantity is absent from the ECU's catalogue."""
     return f"{quantity} is absent from the ECU's catalogue ({mapping.path.name} declares it)"
 
 
-def shift_metrics(decoded: Decoded, record: ShiftRecord, t_end: float, mapping: Mapping | None = None) -> dict:
-    """Indexes and verdicts of one shift; figures that need an absent quantity are not available."""
-    from hil_common.mapping import project_mapping
+def shift_result(window: ShiftWindow, seen: set[str], t_end: float, mapping: Mapping) -> dict:
+    """Indexes and verdicts of one shift; figures that need an absent quantity are not available.
 
-    mapping = mapping or project_mapping()
+    Args:
+        window: the shift's samples, reduced (:class:`bench.shift_window.ShiftWindow`).
+        seen: the quantities the record has samples of (anywhere in it).
+        t_end: the end of the record (a shift not settled by then is incomplete).
+    """
+    record = window.record
     out = {"index": record.index, "request_id": record.request_id, "kind": record.kind, "T": record.T,
            "t_request": record.t_request}
-    truth = decoded.quantity("true_position")
     has_ref = mapping.available("position_ref")
-    x_ref_series = decoded.quantity("position_ref") if has_ref else None
-    if truth is None or (has_ref and x_ref_series is None):
-        what = "true position" if truth is None else "ECU position reference (position_ref)"
+    if "true_position" not in seen or (has_ref and "position_ref" not in seen):
+        what = "true position" if "true_position" not in seen else "ECU position reference (position_ref)"
         out["error"] = f"no frames with the {what}: cannot evaluate"
         out["verdicts"] = [{"name": "evaluable", "passed": False, "value": None, "limit": None}]
         out["passed"] = False
         return out
-    t, x = truth
-    x_ref = _held(t, *x_ref_series) if x_ref_series is not None else np.zeros_like(x)
-    idx = shift_indexes(t, x, np.nan_to_num(x_ref), kind=record.kind, T=record.T, t0=record.t_request,
-                        t_until=record.t_until)
-    kind, T = record.expected or (record.kind, record.T)  # what the scenario asked for
-    x_start = X_OPEN if kind == "close" else 0.0
-    x_exp = expected_shift(kind, T, x_start).at(t - record.t_request)
-    window_end = record.t_request + DURATION_FRACTION[record.kind] * record.T
-    rms_exp, max_exp, _ = tracking_error(t, x, x_exp, record.t_request, window_end)
-    out.update(idx.as_dict())
-    out.update({"rms_error_vs_expected": rms_exp, "max_error_vs_expected": max_exp, "window_end": window_end})
+    figures = window.figures()
+    rms_p, max_p = figures.pop("rms_pressure_error"), figures.pop("max_pressure_error")
+    out.update({k: figures[k] for k in ("kind", "T", "t0", "rms_error", "max_error", "opening_time", "closing_time",
+                                         "traction_interruption", "samples")})
+    out.update({"rms_error_vs_expected": figures["rms_error_vs_expected"],
+                "max_error_vs_expected": figures["max_error_vs_expected"], "window_end": record.window_end})
     out["rms_pressure_error"] = out["max_pressure_error"] = None
-    p2_ref_series = decoded.quantity("pressure_ref") if mapping.available("pressure_ref") else None
-    p2 = decoded.quantity("true_chamber_pressure")
-    if p2_ref_series is not None and p2 is not None:
-        p2_ref = _held(p2[0], *p2_ref_series)
-        out["rms_pressure_error"], out["max_pressure_error"], _ = tracking_error(
-            p2[0], p2[1], np.nan_to_num(p2_ref), record.t_request, window_end)
+    if mapping.available("pressure_ref") and "pressure_ref" in seen and "true_chamber_pressure" in seen:
+        out["rms_pressure_error"], out["max_pressure_error"] = rms_p, max_p
     out["not_available"] = {}
     for figure, quantities in NEEDS.items():
         for q in quantities:
@@ -295,46 +215,56 @@ def not_judged(name: str, limit, reason: str) -> dict:
     return {"name": name, "passed": None, "value": None, "limit": limit, "available": False, "reason": reason}
 
 
-def ecu_events(decoded: Decoded, mapping: Mapping | None = None) -> list[dict]:
-    """ECU state and fault-code changes seen in the ECU's status (the bench's names; "unmapped" for
-    an ECU value its mapping gives no name; None for an absent quantity)."""
-    from hil_common.mapping import project_mapping
 
-    mapping = mapping or project_mapping()
-    state, fault = decoded.quantity("ecu_state"), decoded.quantity("fault_code")
-    if state is None and fault is None:
-        return []
-    tables = {q: names(_enum_of(q)) for q in ("ecu_state", "fault_code")}
-    stamps = np.unique(np.concatenate([s[0] for s in (state, fault) if s is not None]))
-    held = {q: (_held(stamps, *s) if s is not None else np.full(stamps.size, np.nan))
-            for q, s in (("ecu_state", state), ("fault_code", fault))}
-    events, last = [], None
-    for k in range(stamps.size):
-        now = tuple(_label(tables[q], held[q][k], mapping.available(q)) for q in ("ecu_state", "fault_code"))
-        if now != last and not any(v == "" for v in now):
-            events.append({"t": float(stamps[k]), "state": now[0], "fault": now[1]})
-            last = now
-    return events
-
-
-def _enum_of(quantity: str):
+def status_label(quantity: str, value: float, available: bool) -> str | None:
+    """An ECU state or fault code as the bench names it: "unmapped" for an ECU value its mapping
+    names no bench code for, "" when not seen yet, None for a quantity absent from the catalogue."""
     from hil_common.enums import EcuState
 
-    return EcuState if quantity == "ecu_state" else FaultCode
-
-
-def _label(table: dict[int, str], value: float, available: bool) -> str | None:
     if not available:
         return None
     if math.isnan(value):
         return ""  # not yet seen (a page not received yet)
     code = int(value)
+    table = _NAMES.get(quantity)
+    if table is None:
+        table = _NAMES[quantity] = names(EcuState if quantity == "ecu_state" else FaultCode)
     return "unmapped" if code == UNMAPPED else table.get(code, str(code))
 
 
-def evaluate(frames: list[Frame], scenario: Scenario, *, t_end: float | None = None, bus_load: dict | None = None,
+_NAMES: dict[str, dict[int, str]] = {}
+
+
+def accumulator(scenario: Scenario, *, plots: bool = True) -> RunAccumulator:
+    """A fresh accumulator of the run's figures (feed it every frame, then :func:`results`)."""
+    return RunAccumulator(scenario, timeout_factor=TIMEOUT_FACTOR, plots=plots)
+
+
+def results(acc: RunAccumulator, *, t_end: float | None = None, bus_load: dict | None = None,
+            bus: dict | None = None) -> dict:
+    """Every figure of a run fed to ``acc``, with the verdicts (the record ends at ``t_end``,
+    default its last frame); the run's bus-load assessment is computed from ``bus`` (a bus
+    description) when ``bus_load`` is not given."""
+    from bench.bus_check import assess
+
+    acc.finish()
+    scenario, mapping = acc.scenario, acc.mapping
+    t_start = acc.t_start if acc.t_start is not None else 0.0
+    t_end = t_end if t_end is not None else (acc.t_last if acc.frames else 0.0)
+    messages = {name: s.result(t_start, t_end) for name, s in acc.stats.items()}
+    shifts = [shift_result(w, acc.seen, t_end, mapping) for w in sorted(acc.done, key=lambda w: w.record.index)]
+    run_verdicts = _run_verdicts(scenario, messages, shifts, acc.events, mapping)
+    return {"scenario": scenario.name, "t_start": t_start, "t_end": t_end, "frames": acc.frames,
+            "bad_frames": acc.bad, "messages": messages, "shifts": shifts, "ecu_events": list(acc.events),
+            "catalogue": catalogue_summary(mapping), "bus_load": bus_load or assess(scenario, bus or {}),
+            "verdicts": run_verdicts,
+            "passed": all(v["passed"] is not False for v in run_verdicts)}
+
+
+def evaluate(frames: Iterable[Frame], scenario: Scenario, *, t_end: float | None = None, bus_load: dict | None = None,
              bus: dict | None = None) -> dict:
-    """Every figure of a run, with the verdicts.
+    """Every figure of a run, with the verdicts: ``frames`` (in time order) fed one by one to an
+    accumulator, as the live run feeds its own (:func:`accumulator`, :func:`results`).
 
     Args:
         frames: the run's frames, in time order.
@@ -343,21 +273,10 @@ def evaluate(frames: list[Frame], scenario: Scenario, *, t_end: float | None = N
         bus_load: the run's bus-load assessment (:func:`bench.bus_check.check_bus`); computed from
             ``bus`` (a bus description) when not given.
     """
-    from bench.bus_check import assess
-
-    mapping = scenario.mapping
-    decoded = decode_frames(frames, mapping=mapping)
-    t_start = frames[0].t if frames else 0.0
-    t_end = t_end if t_end is not None else (frames[-1].t if frames else 0.0)
-    messages = message_metrics(decoded, expected_periods(scenario), t_start, t_end, mapping)
-    shifts = [shift_metrics(decoded, r, t_end, mapping) for r in _requests(decoded, scenario)]
-    events = ecu_events(decoded, mapping)
-    run_verdicts = _run_verdicts(scenario, messages, shifts, events, mapping)
-    return {"scenario": scenario.name, "t_start": t_start, "t_end": t_end, "frames": len(frames),
-            "bad_frames": decoded.bad, "messages": messages, "shifts": shifts, "ecu_events": events,
-            "catalogue": catalogue_summary(mapping), "bus_load": bus_load or assess(scenario, bus or {}),
-            "verdicts": run_verdicts,
-            "passed": all(v["passed"] is not False for v in run_verdicts)}
+    acc = accumulator(scenario, plots=False)
+    for f in frames:
+        acc.add(f)
+    return results(acc, t_end=t_end, bus_load=bus_load, bus=bus)
 
 
 def catalogue_summary(mapping: Mapping) -> dict:

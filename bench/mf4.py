@@ -3,8 +3,9 @@
 The frames go into one CAN bus-logging channel group, ``CAN_DataFrame`` with the members
 asammdf's ``extract_bus_logging`` and python-can's ``MF4Reader`` expect (BusChannel, ID, IDE,
 DLC, DataLength, DataBytes, Dir, EDL, BRS, ESI), and the project's DBC is embedded as an
-attachment. The whole log is written at once from numpy arrays: python-can's ``MF4Writer``
-appends one record per frame and takes seconds for a demo run's 30,000 frames.
+attachment. The log is written in chunks of numpy records (:class:`MF4Stream`, the recorder's, appends
+each chunk while the run goes; asammdf keeps them in its temporary file): python-can's
+``MF4Writer`` appends one record per frame and takes seconds for a demo run's 30,000 frames.
 
 asammdf is an optional dependency (the ``mf4`` extra): without it no ``bus.mf4`` is written
 and :func:`write_mf4` says so.
@@ -37,13 +38,20 @@ def record_dtype(data_bytes: int) -> np.dtype:
     ])
 
 
-def frame_records(frames: Sequence) -> tuple[np.ndarray, np.ndarray]:
-    """Timestamps (s from the log's start) and ``CAN_DataFrame`` records of the recorder's frames."""
+def frame_records(frames: Sequence, width: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Timestamps (s from the log's start) and ``CAN_DataFrame`` records of the recorder's frames.
+
+    Args:
+        width: the records' data width (8 or 64 bytes); None: 8 unless a frame is longer.
+    """
     from can.util import len2dlc
 
     n = len(frames)
     lengths = np.fromiter((len(f.data) for f in frames), np.uint8, n)
-    width = 8 if n == 0 or lengths.max() <= 8 else 64
+    if width is None:
+        width = 8 if n == 0 or lengths.max() <= 8 else 64
+    elif n and lengths.max() > width:
+        raise ValueError(f"a frame of {int(lengths.max())} bytes in an MDF channel group of {width}-byte records")
     records = np.zeros(n, dtype=record_dtype(width))
     records["CAN_DataFrame.BusChannel"] = BUS_CHANNEL
     records["CAN_DataFrame.ID"] = np.fromiter((f.arbitration_id for f in frames), np.uint32, n)
@@ -59,6 +67,78 @@ def frame_records(frames: Sequence) -> tuple[np.ndarray, np.ndarray]:
     return timestamps, records
 
 
+class MF4Stream:
+    """MDF 4 bus logging written in chunks while the run goes: asammdf keeps the appended samples
+    in its own temporary file, so memory does not grow with the run; :meth:`save` writes ``bus.mf4``.
+
+    Args:
+        dbc: a catalogue to embed as an attachment (compressed, with its MD5).
+        width: the records' data width: 8 (classic CAN) or 64 (CAN FD).
+    """
+
+    def __init__(self, dbc: Path | None = None, width: int = 8):
+        from asammdf import MDF  # ImportError when the extra is missing: see :func:`open_mf4_stream`
+
+        self._mdf = MDF(version="4.10")
+        self._dbc = dbc
+        self._width = width
+        self._started = False
+        self.frames = 0
+
+    def add(self, frames: Sequence) -> None:
+        """Append ``frames`` (in time order, after those appended before)."""
+        if not frames:
+            return
+        timestamps, records = frame_records(frames, width=self._width)
+        if not self._started:
+            self._started = True
+            self._mdf.append(_signal(records, timestamps, self._dbc), comment="CAN bus logging")
+        else:
+            self._mdf.extend(0, [(timestamps, None), (records, None)])
+        self.frames += len(frames)
+
+    def save(self, path: Path, start: datetime) -> Path:
+        """Write the file (``start``: the absolute time of t = 0, the measurement start) and let go of the data."""
+        try:
+            if not self._started:
+                timestamps, records = frame_records([], width=self._width)
+                self._mdf.append(_signal(records, timestamps, self._dbc), comment="CAN bus logging")
+            self._mdf.header.start_time = start
+            self._mdf.save(path, overwrite=True, compression=2)  # transposed deflate: about 1/6 of the raw size
+        finally:
+            self.close()
+        return Path(path)
+
+    def close(self) -> None:
+        """Drop what was appended (its temporary file)."""
+        if self._mdf is not None:
+            self._mdf.close()
+            self._mdf = None
+
+
+def open_mf4_stream(path: Path, dbc: Path | None = None, width: int = 8) -> MF4Stream | None:
+    """An :class:`MF4Stream` for ``path``; None (and a warning) when asammdf is not installed."""
+    try:
+        return MF4Stream(dbc, width)
+    except ImportError:
+        log.warning("%s not written: %s", path, MISSING)
+        return None
+
+
+def _signal(records: np.ndarray, timestamps: np.ndarray, dbc: Path | None):
+    from asammdf import Signal, Source
+    from asammdf.blocks import v4_constants as v4c
+
+    attachment = None
+    if dbc is not None:
+        data = Path(dbc).read_bytes()
+        attachment = (data, Path(dbc).name, hashlib.md5(data).digest())
+    source = Source(name="CAN", path="CAN", comment="clutch-hil-bench bus", source_type=v4c.SOURCE_BUS,
+                    bus_type=v4c.BUS_TYPE_CAN)
+    return Signal(name="CAN_DataFrame", samples=records, timestamps=timestamps, attachment=attachment, source=source,
+                  comment="every frame the bench saw or sent")
+
+
 def write_mf4(path: Path, frames: Sequence, start: datetime, dbc: Path | None = None) -> Path | None:
     """Write ``frames`` (``t`` in seconds from ``start``) as MDF 4 bus logging; None if asammdf is missing.
 
@@ -68,26 +148,8 @@ def write_mf4(path: Path, frames: Sequence, start: datetime, dbc: Path | None = 
         start: the absolute time of t = 0 (timezone-aware), the file's measurement start.
         dbc: a catalogue to embed as an attachment (compressed, with its MD5).
     """
-    try:
-        from asammdf import MDF, Signal, Source
-        from asammdf.blocks import v4_constants as v4c
-    except ImportError:
-        log.warning("%s not written: %s", path, MISSING)
+    stream = open_mf4_stream(path, dbc, width=8 if not frames or max(len(f.data) for f in frames) <= 8 else 64)
+    if stream is None:
         return None
-    timestamps, records = frame_records(frames)
-    attachment = None
-    if dbc is not None:
-        data = Path(dbc).read_bytes()
-        attachment = (data, Path(dbc).name, hashlib.md5(data).digest())
-    source = Source(name="CAN", path="CAN", comment="clutch-hil-bench bus", source_type=v4c.SOURCE_BUS,
-                    bus_type=v4c.BUS_TYPE_CAN)
-    mdf = MDF(version="4.10")
-    try:
-        mdf.header.start_time = start
-        mdf.append(Signal(name="CAN_DataFrame", samples=records, timestamps=timestamps, attachment=attachment,
-                          source=source, comment="every frame the bench saw or sent"),
-                   comment="CAN bus logging")
-        mdf.save(path, overwrite=True, compression=2)  # transposed deflate: about 1/6 of the raw size
-    finally:
-        mdf.close()
-    return Path(path)
+    stream.add(frames)
+    return stream.save(path, start)

@@ -39,7 +39,7 @@ from typing import Callable
 from bench.bench_node import BenchNode
 from bench.bus_check import check_bus
 from bench.drivers import BUS_TIMING_SCOPES, LockstepDriver, RealtimeDriver
-from bench.metrics import evaluate, expected_periods
+from bench.metrics import accumulator, expected_periods, results
 from bench.node_host import NodeHost, build_ecu_node, build_plant_node  # noqa: F401  (public here too)
 from bench.recorder import Recorder
 from bench.report import write_report
@@ -100,6 +100,8 @@ class RunOptions:
     log_epoch: datetime | None = None  #: the logs' start time instead of the real one (bit-identical files)
     bus_load_limit: float = DEFAULT_LOAD_LIMIT  #: a bus with a real bitrate may be loaded this much (fraction)
     force_bus_load: bool = False  #: run even when the load exceeds the limit
+    #: callables handed every frame the recorder logs, in order, besides the run's metrics (live tools, tests)
+    frame_sinks: tuple[Callable, ...] = ()
 
 
 @dataclass
@@ -171,6 +173,7 @@ class Orchestrator:
         self.run_dir: Path | None = None
         self.bench: BenchNode | None = None
         self.recorder: Recorder | None = None
+        self.accumulator = None  #: the run's metrics, fed by the recorder (bench.metric_stream.RunAccumulator)
         self.driver: LockstepDriver | RealtimeDriver | None = None
         self.epoch: float | None = None  #: realtime: t = 0 as seconds since 1970
         self.epoch_monotonic_ns: int | None = None  #: realtime: t = 0 on the monotonic clock
@@ -200,8 +203,11 @@ class Orchestrator:
         status, error, recorder, internal = "completed", None, None, None
         try:
             self._write_run_info()
+            self.accumulator = accumulator(self.scenario)  # the figures, frame by frame as they are logged
             recorder = self.recorder = Recorder(self.run_dir, lockstep=self.clock == "lockstep",
-                                                log_epoch=self.options.log_epoch)
+                                                log_epoch=self.options.log_epoch,
+                                                sinks=(self.accumulator.add, *self.options.frame_sinks),
+                                                fd=any(m.is_fd for m in self.scenario.mapping.catalogue.messages))
             self.host.probe(lambda settings: open_bus(settings))  # the bench's own trouble with the bus is told as such, before any node starts
             self.host.start(self.run_dir, self._open, ready_timeout_s=self.options.ready_timeout_s,
                             stop=self.stop_event)
@@ -245,9 +251,10 @@ class Orchestrator:
         failure = self.bounded("closing the bus logs", recorder.close, 60.0)
         if isinstance(failure, OutputError) and status != "error":
             status, error = "error", str(failure)
-        metrics = evaluate(recorder.frames, self.scenario, bus_load=self.bus_load)
-        metrics["log"] = {"complete": failure is None, "frames": len(recorder.frames),
+        metrics = results(self.accumulator, bus_load=self.bus_load)
+        metrics["log"] = {"complete": failure is None, "frames": recorder.frames,
                           "problem": None if failure is None else f"closing the logs: {failure!r}",
+                          "notes": recorder.notes,
                           "times_clamped": recorder.times_clamped, "backward_steps": recorder.backward_steps,
                           "max_backward_s": recorder.max_backward_s}
         nodes = self.host.summaries()
@@ -261,7 +268,10 @@ class Orchestrator:
         metrics["passed"] = all(v["passed"] for v in metrics["verdicts"]) and metrics["passed"]
         if status != "completed":
             metrics["passed"] = False
-        write_report(self.run_dir, metrics, recorder.frames)
+        try:
+            write_report(self.run_dir, metrics, self.accumulator.plot_data)
+        finally:
+            self.accumulator.plot_data.close()
         return RunResult(self.run_dir, metrics, status, error)
 
     def _realtime_summary(self, node_summaries: dict) -> dict:

@@ -9,9 +9,12 @@ logging, with the DBC attached; needs asammdf, see :mod:`bench.mf4`); a killed r
 neither.
 
 One lock guards the log: frames are written by the bench's thread and flushed by the realtime
-watcher, and a text stream must not be used by two threads at once. A frame is written before
-it is kept in memory, so the log, the BLF and MF4 copies and the metrics always hold the same
-frames.
+watcher, and a text stream must not be used by two threads at once. Nothing grows with the run:
+a frame is written to the ASC log, then kept in a short pending chunk that goes, once full, to
+the BLF writer (``bus.blf.part`` during the run, renamed when closed), to the MDF stream (asammdf's
+own temporary file) and to the recorder's sinks (the run's metrics accumulator,
+:mod:`bench.metric_stream`); at the end the last chunk goes too. So the log, the BLF and MF4 copies
+and the metrics always hold the same frames.
 
 Times: frames carry seconds from the log's start, from one clock (virtual time in lockstep, the
 bus's own timestamps since the start in realtime: :class:`Recorder`), and every file's header
@@ -34,13 +37,17 @@ from pathlib import Path
 
 import can
 
-from bench.mf4 import MF4_NAME, write_mf4
+from bench.mf4 import MF4_NAME, open_mf4_stream
 from hil_common.contract import dbc_path
 from hil_common.errors import OutputError
 from hil_common.textfile import LOG_LIMIT_BYTES, read_bytes
 
 LOG_NAME = "bus.asc"
 BLF_NAME = "bus.blf"
+PART = ".part"  #: the suffix of the BLF log while it is written
+#: frames kept pending before they go to the BLF and MF4 writers and the sinks: a lockstep run's
+#: chunks are large (fewer calls); a realtime run's small (the work spread thin over the loop)
+CHUNK_LOCKSTEP, CHUNK_REALTIME = 4096, 32
 END_MARKER = "End TriggerBlock"
 
 
@@ -111,12 +118,22 @@ class Recorder(can.Listener):
         lockstep: the run's frames carry virtual time (seconds from 0), not wall time.
         log_epoch: the absolute time written as the logs' start instead of the real start time
             (bit-identical files between runs); None: the real start time.
+        sinks: callables handed every logged :class:`Frame`, in order (after it is in the log).
+        fd: the bus carries CAN FD frames (the MF4 records are 64 bytes wide, else 8).
     """
 
-    def __init__(self, run_dir: Path, *, lockstep: bool, log_epoch: datetime | None = None):
+    def __init__(self, run_dir: Path, *, lockstep: bool, log_epoch: datetime | None = None, sinks=(),
+                 fd: bool = False):
         self.path = Path(run_dir) / LOG_NAME
-        self.frames: list[Frame] = []
+        self.frames = 0  #: frames logged
+        self.sinks = list(sinks)
+        self.notes: list[str] = []  #: trouble with a log copy (the ASC log is whole regardless)
         self.lockstep = lockstep
+        self._pending: list[Frame] = []
+        self._chunk = CHUNK_LOCKSTEP if lockstep else CHUNK_REALTIME
+        self._fd = fd
+        self._blf = self._mf4 = None
+        self._last_frame_t = 0.0
         self.late_frames = 0  #: frames offered after close (a node thread that outlived the run); not logged
         self.times_clamped = 0  #: frames stamped before time 0 (a clock stepped back), logged at 0
         self.backward_steps = 0  #: frames stamped before the frame logged before them
@@ -187,9 +204,45 @@ class Recorder(can.Listener):
             self._last_t = t
             try:
                 self._writer.on_message_received(out)
+                self.frames += 1
+                self._pending.append(frame)
+                if len(self._pending) >= self._chunk:
+                    self._hand_on()
             except OSError as exc:
                 raise OutputError(f"{self.path}: cannot write the bus log: {exc.strerror or exc}") from exc
-            self.frames.append(frame)
+
+    def _hand_on(self) -> None:
+        """The pending frames to the BLF and MF4 writers and the sinks (under the lock)."""
+        chunk, self._pending = self._pending, []
+        if not chunk:
+            return
+        if self._blf is None:
+            self._open_copies()
+        for f in chunk:
+            self._blf.on_message_received(can.Message(timestamp=f.t, arbitration_id=f.arbitration_id, data=f.data,
+                                                      is_extended_id=f.is_extended, is_fd=f.is_fd,
+                                                      bitrate_switch=f.bitrate_switch, is_rx=f.is_rx, channel=0))
+        if self._mf4 is not None:
+            try:
+                self._mf4.add(chunk)
+            except ValueError as exc:  # a frame longer than the records (CAN FD on a bus declared classic)
+                self.notes.append(f"{MF4_NAME} not written: {exc}")
+                self._mf4.close()
+                self._mf4 = None
+        self._last_frame_t = chunk[-1].t
+        for sink in self.sinks:
+            for f in chunk:
+                sink(f)
+
+    def _open_copies(self) -> None:
+        self._blf_part = self.path.with_name(BLF_NAME + PART)
+        blf = can.BLFWriter(str(self._blf_part))
+        # frame offsets from t = 0 exactly, as in the ASC log (python-can subtracts this; it would
+        # otherwise take the first frame's time cut to milliseconds)
+        blf.start_timestamp = 0.0
+        self._blf = blf
+        self._mf4 = open_mf4_stream(self.path.with_name(MF4_NAME), dbc=Path(str(dbc_path())),
+                                    width=64 if self._fd else 8)
 
     def flush(self) -> None:
         """Hand what is buffered to the kernel (survives SIGKILL of this process from here on)."""
@@ -202,7 +255,7 @@ class Recorder(can.Listener):
                 raise OutputError(f"{self.path}: cannot write the bus log: {exc.strerror or exc}") from exc
 
     def close(self) -> None:
-        """Close the ASC log (its end marker) and write the same frames as BLF and MF4 (for tools that prefer them)."""
+        """Close the ASC log (its end marker), hand on the last frames and finish the BLF and MF4 copies."""
         if self.start is None:
             self.start_clock()
         with self._lock:
@@ -212,27 +265,25 @@ class Recorder(can.Listener):
             try:
                 self._writer.stop()
                 self.written.append(self.path)
-                self._write_blf()
-                mf4 = write_mf4(self.path.with_name(MF4_NAME), self.frames, self.start, dbc=Path(str(dbc_path())))
-                if mf4 is not None:
-                    self.written.append(mf4)
+                self._hand_on()
+                if self._blf is None:
+                    self._open_copies()
+                self._finish_blf()
+                if self._mf4 is not None:
+                    mf4, self._mf4 = self._mf4, None
+                    self.written.append(mf4.save(self.path.with_name(MF4_NAME), self.start))
             except OSError as exc:
                 raise OutputError(f"{self.path.parent}: cannot finish the bus logs: {exc.strerror or exc}") from exc
 
-    def _write_blf(self) -> None:
-        blf_path = self.path.with_name(BLF_NAME)
+    def _finish_blf(self) -> None:
+        blf, self._blf = self._blf, None
         origin = self.start.timestamp()
-        with can.BLFWriter(str(blf_path)) as blf:
-            # frame offsets from t = 0 exactly, as in the ASC log (python-can subtracts this; it would
-            # otherwise take the first frame's time cut to milliseconds)
-            blf.start_timestamp = 0.0
-            for f in self.frames:
-                blf.on_message_received(can.Message(timestamp=f.t, arbitration_id=f.arbitration_id, data=f.data,
-                                                    is_extended_id=f.is_extended, is_fd=f.is_fd,
-                                                    bitrate_switch=f.bitrate_switch, is_rx=f.is_rx, channel=0))
-            # the header's start and stop (written on close) are absolute times
-            blf.start_timestamp, blf.stop_timestamp = origin, origin + (self.frames[-1].t if self.frames else 0.0)
-        self.written.append(blf_path)
+        # the header's start and stop (written on close) are absolute times
+        blf.start_timestamp, blf.stop_timestamp = origin, origin + self._last_frame_t
+        blf.stop()
+        path = self.path.with_name(BLF_NAME)
+        self._blf_part.replace(path)
+        self.written.append(path)
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,7 @@
 """The run folder's reports: metrics.json, summary.md, junit.xml and PNG plots.
 
-Everything here is computed from the metrics dictionary and the bus frames, so
+Everything here is computed from the metrics dictionary and the plots' series the run's
+accumulator kept (:mod:`bench.metric_stream`, :mod:`bench.plots`), so
 ``clutch-bench report`` rebuilds the same files from a log alone: the run folder's own
 (``bus.asc``, else ``bus.blf``, else ``bus.mf4``) or any BLF, ASC, MF4, candump or TRC log,
 the bench's or another tool's (a capture of a run against a production ECU), given the
@@ -25,8 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from bench.logs import BusLog, on_ticks, read_log, read_run_log
-from bench.metrics import decode_frames, evaluate
-from bench.recorder import Frame
+from bench.metrics import accumulator, results
+from bench.plot_data import PlotData
+from bench.plots import write_plots
 from bench.runtime_report import runtime_markdown
 from bench.scenario import Scenario, load, load_json
 from hil_common.errors import ConfigError, OutputError, must_be
@@ -39,8 +41,11 @@ PLOTS = "plots"
 NOT_A_VERDICT = ("error", "interrupted", "incomplete")
 
 
-def write_report(run_dir: Path, metrics: dict, frames: list[Frame]) -> list[Path]:
+def write_report(run_dir: Path, metrics: dict, plot_data: PlotData | None) -> list[Path]:
     """Write every report file of a run; returns their paths.
+
+    Args:
+        plot_data: the plots' series, as the run's accumulator kept them (None: no plots).
 
     Raises:
         OutputError: a file cannot be written.
@@ -51,7 +56,7 @@ def write_report(run_dir: Path, metrics: dict, frames: list[Frame]) -> list[Path
         paths[0].write_text(json.dumps(metrics, indent=2, default=_json_default))
         paths[1].write_text(summary_markdown(metrics))
         paths[2].write_bytes(junit_xml(metrics))
-        paths += write_plots(run_dir, metrics, frames)
+        paths += write_plots(run_dir, metrics, plot_data)
     except OSError as exc:
         raise OutputError(f"{run_dir}: cannot write the report: {exc.strerror or exc}") from exc
     return paths
@@ -104,13 +109,19 @@ def rebuild_report(run_dir: Path | None = None, *, log: Path | None = None, scen
     out = check_output_folder(Path(out) if out is not None else run_dir if run_dir is not None
                               else default_out(Path(log), "report"), "--out")
     bus = _lenient_json(run_dir / "run.json").get("bus") if run_dir is not None else None
-    metrics = evaluate(source.frames, the_scenario, bus=bus if isinstance(bus, dict) else None)
+    acc = accumulator(the_scenario)
+    for frame in source.frames:  # one by one, as the live run fed its own
+        acc.add(frame)
+    metrics = results(acc, bus=bus if isinstance(bus, dict) else None)
     metrics["log"] = {**source.as_dict(), "absent_messages": absent_messages(metrics)}
     metrics["run"] = _run_status(run_dir, source) if run_dir is not None else _log_status(source)
     if metrics["run"]["status"] != "completed":
         metrics["passed"] = False
     remove_outputs(out)
-    write_report(out, metrics, source.frames)
+    try:
+        write_report(out, metrics, acc.plot_data)
+    finally:
+        acc.plot_data.close()
     return metrics
 
 
@@ -402,90 +413,3 @@ def junit_xml(metrics: dict) -> bytes:
                 text = f"not judged (run {status}): {text}"
             ET.SubElement(case, kind, message=text).text = text
     return ET.tostring(ET.ElementTree(suite).getroot(), encoding="utf-8", xml_declaration=True)
-
-
-# -- plots -----------------------------------------------------------------------------
-def mapping_of(metrics: dict):
-    """The mapping the metrics were decoded with (their ``catalogue`` entry); the project's without one."""
-    from hil_common.mapping import load_mapping, project_mapping
-
-    catalogue = metrics.get("catalogue")
-    project = project_mapping()
-    if not catalogue or (Path(catalogue["mapping"]) == project.path and Path(catalogue["catalogue"]) ==
-                         project.catalogue.ecu.path):
-        return project
-    return load_mapping(catalogue["mapping"], catalogue["catalogue"])
-
-
-def write_plots(run_dir: Path, metrics: dict, frames: list[Frame]) -> list[Path]:
-    """Position vs reference, pressure vs reference, valve current per shift; tracking error.
-
-    A reference the ECU's catalogue does not carry is not drawn (the legend says so).
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    decoded = decode_frames(frames, mapping=mapping_of(metrics))
-    truth, x_ref = decoded.quantity("true_position"), decoded.quantity("position_ref")
-    p2, p1, p2_ref = (decoded.quantity(q) for q in ("true_chamber_pressure", "line_pressure", "pressure_ref"))
-    coil = decoded.quantity("true_coil_current")
-    if truth is None:
-        return []
-    absent = metrics.get("catalogue", {}).get("absent", [])
-    plot_dir = Path(run_dir) / "plots"
-    plot_dir.mkdir(exist_ok=True)
-    t0_log = metrics["t_start"]
-    paths = []
-    for s in metrics["shifts"]:
-        t0 = s["t_request"] - t0_log
-        t1 = t0 + (1.3 if s["kind"] == "full" else 0.75) * s["T"]
-        fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
-        _curve(ax[0], truth, t0_log, t0, t1, MM, "x")
-        _curve(ax[0], x_ref, t0_log, t0, t1, MM, "x* (ECU)", step=True, absent="position_ref" in absent)
-        ax[0].set_ylabel("position [mm]")
-        _curve(ax[1], p2, t0_log, t0, t1, MPA, "p2")
-        _curve(ax[1], p1, t0_log, t0, t1, MPA, "p1", alpha=0.6)
-        _curve(ax[1], p2_ref, t0_log, t0, t1, MPA, "p2* (ECU)", step=True, absent="pressure_ref" in absent)
-        ax[1].set_ylabel("pressure [MPa]")
-        _curve(ax[2], coil, t0_log, t0, t1, 1.0, "i")
-        ax[2].set_ylabel("valve current [A]")
-        ax[2].set_xlabel("time [s]")
-        for a in ax:
-            a.grid(True, alpha=0.3)
-            a.legend(loc="upper right")
-        fig.suptitle(f"shift {s['index'] + 1}: {s['kind']} T = {s['T']:g} s "
-                     f"(rms e = {_figure(s, 'rms_error', MM)} mm)")
-        path = plot_dir / f"shift{s['index'] + 1:02d}.png"
-        fig.savefig(path, dpi=90)
-        plt.close(fig)
-        paths.append(path)
-    if x_ref is None:
-        return paths  # no x*: no tracking error to draw
-    t = truth[0] - t0_log
-    held = np.interp(t, x_ref[0] - t0_log, x_ref[1])
-    fig, ax = plt.subplots(figsize=(8, 3.5))
-    ax.plot(t, (truth[1] - held) * MM)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("x - x* [mm]")
-    ax.set_title("position tracking error")
-    ax.grid(True, alpha=0.3)
-    path = plot_dir / "tracking_error.png"
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return paths + [path]
-
-
-def _curve(ax, series, t_log: float, t0: float, t1: float, scale: float, label: str, *, step: bool = False,
-           alpha: float = 1.0, absent: bool = False) -> None:
-    """One quantity over [t0 - 20 ms, t1] (log time); an absent one is named in the legend only."""
-    if series is None:
-        ax.plot([], [], label=f"{label}: {'absent from the catalogue' if absent else 'no frames'}")
-        return
-    t, y = series[0] - t_log, series[1]
-    sel = (t >= t0 - 0.02) & (t <= t1)
-    if step:
-        ax.step(t[sel], y[sel] * scale, where="post", label=label, alpha=alpha)
-    else:
-        ax.plot(t[sel], y[sel] * scale, label=label, alpha=alpha)

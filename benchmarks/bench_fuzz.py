@@ -154,7 +154,7 @@ def run_bench_node(rng: random.Random, scenario) -> str:
 
         try:
             result = fuzz_node(node, drive, rng)
-            after = (f"recorded every frame handed to it ({len(recorder.frames)}), "
+            after = (f"recorded every frame handed to it ({recorder.frames}), "
                      f"view at t = {node.snapshot().t:.3f} s")
             return _line("BENCH", node, result, after)
         finally:

@@ -145,7 +145,8 @@ def test_fuzzed_bench_receive_path_never_raises_and_records_every_frame(tmp_path
 
     caplog.set_level(logging.ERROR)
     folder = tmp_path_factory.mktemp("bench")
-    recorder = Recorder(folder, lockstep=True)
+    handed: list = []
+    recorder = Recorder(folder, lockstep=True, sinks=[handed.append])
     bus = open_bus(embedded_settings(f"fuzz-{uuid.uuid4().hex}"))
     try:
         node = BenchNode(bus, SCENARIO, periods=expected_periods(SCENARIO, CODEC))
@@ -160,7 +161,7 @@ def test_fuzzed_bench_receive_path_never_raises_and_records_every_frame(tmp_path
         recorder.close()
         bus.shutdown()
     assert read_bus_log(folder / "bus.asc").complete
-    assert sum(f.is_rx for f in recorder.frames) == len(frames)  # the bench logs every frame it hears, good or bad
+    assert sum(f.is_rx for f in handed) == len(frames)  # the bench logs every frame it hears, good or bad
 
 
 # -- the probes of issue 9 ----------------------------------------------------------------

@@ -32,10 +32,12 @@ SYNC_IDS = {CODEC[n].frame_id for n in ("LOCKSTEP_SYNC", "LOCKSTEP_ACK_PLANT", "
 def run(tmp_path_factory):
     scenario = from_dict({"name": "short", "lead_in": 0.05, "ecu": {"Ts": 0.002},
                           "shift": [{"command": "full", "T": 0.25, "dwell": 0.05}]})
-    orchestrator = Orchestrator(scenario, embedded_settings(), RunOptions(logs_dir=tmp_path_factory.mktemp("logs")))
+    frames: list = []
+    orchestrator = Orchestrator(scenario, embedded_settings(), RunOptions(logs_dir=tmp_path_factory.mktemp("logs"),
+                                                                          frame_sinks=(frames.append,)))
     result = orchestrator.run()
     assert result.passed
-    result.frames = orchestrator.recorder.frames  # the frames in memory, as the live metrics saw them
+    result.frames = frames  # the frames as the live metrics were handed them
     result.scenario_tick_s = scenario.lockstep_tick_s
     return result
 

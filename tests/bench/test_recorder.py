@@ -1,4 +1,4 @@
-"""The recorder: one frame list, one log, one BLF copy, whatever the threads do."""
+"""The recorder: one log, one BLF copy, the same frames handed on, whatever the threads do."""
 
 from __future__ import annotations
 
@@ -12,7 +12,8 @@ from bench.recorder import Recorder, read_bus_log
 
 
 def test_a_writer_thread_and_a_flusher_thread_leave_a_whole_log(tmp_path):
-    recorder = Recorder(tmp_path, lockstep=False)
+    handed: list = []  # what the recorder's sinks (the run's metrics) are handed
+    recorder = Recorder(tmp_path, lockstep=False, sinks=[handed.append])
     stop = threading.Event()
 
     def flush():
@@ -30,12 +31,13 @@ def test_a_writer_thread_and_a_flusher_thread_leave_a_whole_log(tmp_path):
         flusher.join()
     recorder.close()
     reading = read_bus_log(tmp_path / "bus.asc")
-    assert reading.complete and len(reading.frames) == len(recorder.frames) == 20000
+    assert reading.complete and len(reading.frames) == recorder.frames == len(handed) == 20000
     assert [(f.arbitration_id, f.data, f.is_rx) for f in reading.frames] == \
-        [(f.arbitration_id, f.data, f.is_rx) for f in recorder.frames]
+        [(f.arbitration_id, f.data, f.is_rx) for f in handed]
     blf = blf_relative(tmp_path / "bus.blf")
-    assert [(m.arbitration_id, bytes(m.data)) for m in blf] == [(f.arbitration_id, f.data) for f in recorder.frames]
-    assert all(abs(m.timestamp - f.t) < 1e-6 for m, f in zip(blf, recorder.frames))
+    assert [(m.arbitration_id, bytes(m.data)) for m in blf] == [(f.arbitration_id, f.data) for f in handed]
+    assert all(abs(m.timestamp - f.t) < 1e-6 for m, f in zip(blf, handed))
+    assert not (tmp_path / "bus.blf.part").exists()
 
 
 def test_frames_after_close_are_counted_not_written(tmp_path):
@@ -43,7 +45,7 @@ def test_frames_after_close_are_counted_not_written(tmp_path):
     recorder.record(can.Message(arbitration_id=0x10, data=b"\0" * 8, is_extended_id=False), 0.0, is_rx=False)
     recorder.close()
     recorder.record(can.Message(arbitration_id=0x10, data=b"\0" * 8, is_extended_id=False), 0.001, is_rx=False)
-    assert recorder.late_frames == 1 and len(recorder.frames) == 1 and read_bus_log(tmp_path / "bus.asc").complete
+    assert recorder.late_frames == 1 and recorder.frames == 1 and read_bus_log(tmp_path / "bus.asc").complete
 
 
 def test_a_frame_stamped_before_time_zero_is_logged_at_zero_and_counted(tmp_path):

@@ -33,11 +33,12 @@ TRUTH_IDS = {CODEC[n].frame_id for n in ("PLANT_TRUTH_1", "PLANT_TRUTH_2")}
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
+    frames: list = []
     orchestrator = Orchestrator(from_dict(SCENARIO), embedded_settings(),
-                                RunOptions(logs_dir=tmp_path_factory.mktemp("logs")))
+                                RunOptions(logs_dir=tmp_path_factory.mktemp("logs"), frame_sinks=(frames.append,)))
     result = orchestrator.run()
     assert result.passed
-    result.frames = orchestrator.recorder.frames
+    result.frames = frames  # the frames as the live metrics were handed them
     result.reference = foreign.with_lockstep_syncs(result.frames, orchestrator.scenario.lockstep_tick_s)
     return result
 
