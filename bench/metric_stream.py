@@ -55,7 +55,10 @@ class MessageStats:
             delta = dt - self.mean
             self.mean += delta / self.n  # n frames so far: this is the n-th interval
             self.m2 += delta * (dt - self.mean)
-            self.dt_min, self.dt_max = min(self.dt_min, dt), max(self.dt_max, dt)
+            if dt < self.dt_min:
+                self.dt_min = dt
+            if dt > self.dt_max:
+                self.dt_max = dt
         else:
             self.first = t
         self.last = t
@@ -125,6 +128,7 @@ class RunAccumulator:
         self.done: list[ShiftWindow] = []
         self.events: list[dict] = []
         self._last_event: tuple | None = None
+        self._last_status: tuple = (None, None)  #: the raw state and fault code the last event check saw
         self._instant: list[tuple[float, dict]] = []  #: the quantity samples of the current instant
         self._tables = None
         self.plot_data = PlotData() if plots else None
@@ -181,7 +185,8 @@ class RunAccumulator:
             command = values.get("shift_command")
             if command is not None and command == command:
                 self._request(t, command, values)
-        if status_seen is not None:
+        if status_seen is not None and (held["ecu_state"], held["fault_code"]) != self._last_status:
+            self._last_status = (held["ecu_state"], held["fault_code"])
             self._status_event(status_seen)
         plots = self.plot_data
         for t, values in samples:

@@ -21,6 +21,7 @@ import numpy as np
 #: the quantities drawn in a shift's plot
 SHIFT_CURVES = ("true_position", "position_ref", "true_chamber_pressure", "line_pressure", "pressure_ref",
                 "true_coil_current")
+CURVE_SET = frozenset(SHIFT_CURVES)
 BEFORE_S = 0.02  #: a shift's plot starts this long before its request
 HISTORY_S = 0.05  #: how far back the history reaches (more than BEFORE_S)
 ENVELOPE_BUCKETS = 2048
@@ -115,9 +116,8 @@ class PlotData:
         """The quantities of one frame at ``t``."""
         if self.open and t > self.open[0].t1:
             self._close(t)
-        for q in SHIFT_CURVES:
-            y = values.get(q)
-            if y is None or y != y:
+        for q, y in values.items():
+            if q not in CURVE_SET or y != y:
                 continue
             h = self.history[q]
             h.append((t, y))
