@@ -41,6 +41,7 @@ from bench.bus_check import check_bus
 from bench.drivers import BUS_TIMING_SCOPES, LockstepDriver, RealtimeDriver
 from bench.metrics import accumulator, expected_periods, results
 from bench.node_host import NodeHost, build_ecu_node, build_plant_node  # noqa: F401  (public here too)
+from bench.plot_worker import PlotWorker
 from bench.recorder import Recorder
 from bench.report import write_report
 from bench.runtime_report import runtime_verdicts
@@ -102,6 +103,7 @@ class RunOptions:
     force_bus_load: bool = False  #: run even when the load exceeds the limit
     #: callables handed every frame the recorder logs, in order, besides the run's metrics (live tools, tests)
     frame_sinks: tuple[Callable, ...] = ()
+    plot_worker: bool = True  #: lockstep: draw the plots in a worker process started with the run
 
 
 @dataclass
@@ -174,6 +176,7 @@ class Orchestrator:
         self.bench: BenchNode | None = None
         self.recorder: Recorder | None = None
         self.accumulator = None  #: the run's metrics, fed by the recorder (bench.metric_stream.RunAccumulator)
+        self.plotter: PlotWorker | None = None  #: lockstep: the plots' worker process, warming up during the run
         self.driver: LockstepDriver | RealtimeDriver | None = None
         self.epoch: float | None = None  #: realtime: t = 0 as seconds since 1970
         self.epoch_monotonic_ns: int | None = None  #: realtime: t = 0 on the monotonic clock
@@ -203,6 +206,8 @@ class Orchestrator:
         status, error, recorder, internal = "completed", None, None, None
         try:
             self._write_run_info()
+            if self.clock == "lockstep" and self.options.plot_worker:
+                self.plotter = PlotWorker.start()
             self.accumulator = accumulator(self.scenario)  # the figures, frame by frame as they are logged
             recorder = self.recorder = Recorder(self.run_dir, lockstep=self.clock == "lockstep",
                                                 log_epoch=self.options.log_epoch,
@@ -240,8 +245,14 @@ class Orchestrator:
         finally:
             self._stop_nodes()
         if recorder is None:
+            if self.plotter is not None:
+                self.plotter.stop()
             raise OutputError(error or f"{self.run_dir}: cannot write the run folder")
-        result = self._finish(recorder, status, error)
+        try:
+            result = self._finish(recorder, status, error)
+        finally:
+            if self.plotter is not None:
+                self.plotter.stop()
         if internal is not None:
             raise internal
         return result
@@ -269,7 +280,7 @@ class Orchestrator:
         if status != "completed":
             metrics["passed"] = False
         try:
-            write_report(self.run_dir, metrics, self.accumulator.plot_data)
+            write_report(self.run_dir, metrics, self.accumulator.plot_data, self.plotter)
         finally:
             self.accumulator.plot_data.close()
         return RunResult(self.run_dir, metrics, status, error)

@@ -2,8 +2,9 @@
 
 Per shift the curves over its plot window (from 20 ms before the request to 1.3 T after a full
 shift, 0.75 T after an open or close): a window is filled while the run goes (the 20 ms before
-its request from a short history) and, once past, written to a spill file (an unlinked temporary
-file, gone with the process) until the report draws it. Over the whole run the tracking error
+its request from a short history) and, once past, written to a spill file (a temporary file,
+removed by :meth:`PlotData.close`, the last process exit at the latest) until the report draws it, in this process or in the plot
+worker (:mod:`bench.plot_worker`, which reads the spill file by its name). Over the whole run the tracking error
 x - x* (the ECU's reference held at the truth instants, as the metrics use it) as a min/max
 envelope of at most :data:`ENVELOPE_BUCKETS` time buckets, whose width doubles as the run grows:
 the plot shows every excursion, however long the run.
@@ -15,6 +16,8 @@ import math
 import tempfile
 from array import array
 from collections import deque
+from dataclasses import asdict
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -145,7 +148,7 @@ class PlotData:
 
     def _write(self, window: _Window) -> None:
         if self._spill is None:
-            self._spill = tempfile.TemporaryFile(prefix="clutch-plots-")
+            self._spill = tempfile.NamedTemporaryFile(prefix="clutch-plots-", suffix=".npy")
         offset = self._spill.seek(0, 2)
         for ts, ys in window.curves.values():
             np.save(self._spill, np.frombuffer(ts, dtype=float) if len(ts) else np.zeros(0))
@@ -171,5 +174,30 @@ class PlotData:
     def close(self) -> None:
         """Drop the spill file."""
         if self._spill is not None:
-            self._spill.close()
+            self._spill.close()  # a NamedTemporaryFile: removed with it
             self._spill = None
+
+    def to_request(self) -> dict:
+        """Everything a plot worker needs, as JSON-able data (the spill file by name)."""
+        self.finish()
+        if self._spill is not None:
+            self._spill.flush()
+        env = self.tracking
+        return {"seen": sorted(self.seen), "spill": self._spill.name if self._spill is not None else None,
+                "windows": [(asdict(record), offset) for record, offset in self._spilled],
+                "tracking": {"origin": env.origin, "width": env.width, "index": env.index, "lo": env.lo,
+                             "hi": env.hi}}
+
+    @classmethod
+    def from_request(cls, request: dict) -> "PlotData":
+        """The plot data :meth:`to_request` describes (in the plot worker; the spill file read only)."""
+        data = cls()
+        data.seen = set(request["seen"])
+        # the records' fields as attributes (the shift's own module needs the catalogue's: a heavy import)
+        data._spilled = [(SimpleNamespace(**record), offset) for record, offset in request["windows"]]
+        if request["spill"] is not None:
+            data._spill = open(request["spill"], "rb")
+        env = request["tracking"]
+        data.tracking.origin, data.tracking.width = env["origin"], env["width"]
+        data.tracking.index, data.tracking.lo, data.tracking.hi = env["index"], env["lo"], env["hi"]
+        return data

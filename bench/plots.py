@@ -39,6 +39,29 @@ def decimate(t: np.ndarray, y: np.ndarray, points: int = MAX_POINTS) -> tuple[np
     return t[idx], y[idx]
 
 
+def _rms_text(shift: dict) -> str:
+    """The shift's rms error in mm as summary.md writes it: n/a when not available, - when not computed."""
+    if "rms_error" in shift.get("not_available", {}):
+        return "n/a"
+    value = shift.get("rms_error")
+    return "-" if value is None or value != value else f"{value * MM:.3f}"
+
+
+def warm_up() -> None:
+    """Import matplotlib and draw a small figure (fonts and caches loaded): what a plot worker does first."""
+    import io
+
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(2, 2))
+    ax = fig.subplots()
+    ax.plot([0.0, 1.0], [0.0, 1.0], label="x")
+    ax.legend(loc="upper right")
+    ax.set_xlabel("time [s]")
+    fig.suptitle("warm-up")
+    fig.savefig(io.BytesIO(), format="png", dpi=DPI, pil_kwargs=PNG)
+
+
 def write_plots(run_dir: Path, metrics: dict, data: PlotData | None) -> list[Path]:
     """Position vs reference, pressure vs reference, valve current per shift; tracking error.
 
@@ -82,10 +105,7 @@ def write_plots(run_dir: Path, metrics: dict, data: PlotData | None) -> list[Pat
             a.relim()
             a.autoscale_view()
         ax[0].set_xlim(t0 - BEFORE_S, t0 + plot_span(record.kind, record.T))
-        from bench.report import _figure
-
-        fig.suptitle(f"shift {s['index'] + 1}: {s['kind']} T = {s['T']:g} s "
-                     f"(rms e = {_figure(s, 'rms_error', MM)} mm)")
+        fig.suptitle(f"shift {s['index'] + 1}: {s['kind']} T = {s['T']:g} s (rms e = {_rms_text(s)} mm)")
         path = plot_dir / f"shift{s['index'] + 1:02d}.png"
         fig.savefig(path, dpi=DPI, pil_kwargs=PNG)
         paths.append(path)

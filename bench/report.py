@@ -41,11 +41,13 @@ PLOTS = "plots"
 NOT_A_VERDICT = ("error", "interrupted", "incomplete")
 
 
-def write_report(run_dir: Path, metrics: dict, plot_data: PlotData | None) -> list[Path]:
+def write_report(run_dir: Path, metrics: dict, plot_data: PlotData | None, plotter=None) -> list[Path]:
     """Write every report file of a run; returns their paths.
 
     Args:
         plot_data: the plots' series, as the run's accumulator kept them (None: no plots).
+        plotter: the run's plot worker (:class:`bench.plot_worker.PlotWorker`); None (or a
+            worker that fails): the plots are drawn in this process.
 
     Raises:
         OutputError: a file cannot be written.
@@ -56,7 +58,8 @@ def write_report(run_dir: Path, metrics: dict, plot_data: PlotData | None) -> li
         paths[0].write_text(json.dumps(metrics, indent=2, default=_json_default))
         paths[1].write_text(summary_markdown(metrics))
         paths[2].write_bytes(junit_xml(metrics))
-        paths += write_plots(run_dir, metrics, plot_data)
+        plots = plotter.draw(run_dir, metrics, plot_data) if plotter is not None and plot_data is not None else None
+        paths += plots if plots is not None else write_plots(run_dir, metrics, plot_data)
     except OSError as exc:
         raise OutputError(f"{run_dir}: cannot write the report: {exc.strerror or exc}") from exc
     return paths

@@ -128,9 +128,9 @@ def test_a_can_config_file_reaches_the_node_process(tmp_path):
 def test_an_output_that_cannot_be_written_is_an_infrastructure_error(tmp_path, monkeypatch, capsys):
     real = orchestrator_module.write_report
 
-    def plots_in_the_way(run_dir, metrics, frames):
+    def plots_in_the_way(run_dir, metrics, *plots):
         (run_dir / "plots").write_text("a file where the plots folder goes")
-        return real(run_dir, metrics, frames)
+        return real(run_dir, metrics, *plots)
 
     monkeypatch.setattr(orchestrator_module, "write_report", plots_in_the_way)
     scenario = tmp_path / "s.toml"

@@ -1,0 +1,93 @@
+"""The plots drawn by a worker process, started when a lockstep run starts.
+
+Importing matplotlib and drawing the first figure (fonts, caches) cost about as much CPU as a
+demo run's whole tick loop. A worker process started with the run does that on another core
+while the run goes, then waits; at the end it gets the plot data (:meth:`PlotData.to_request`,
+one JSON line on its stdin: the spill file by name), draws and answers with the paths it wrote
+(one JSON line on its stdout). Realtime runs do not start one (its start-up would compete with
+the nodes' deadlines); they, ``clutch-bench report`` and any run whose worker is not there or
+fails draw in their own process, with the same :func:`bench.plots.write_plots`.
+
+    python -m bench.plot_worker    # the worker's side: warm up, then serve one request
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import subprocess
+import sys
+from pathlib import Path
+
+from bench.plot_data import PlotData
+
+log = logging.getLogger(__name__)
+ANSWER_TIMEOUT_S = 300.0
+
+
+class PlotWorker:
+    """The run's side of the worker: :meth:`start`, then :meth:`draw` once (or :meth:`stop`)."""
+
+    def __init__(self, process: subprocess.Popen):
+        self._process = process
+
+    @classmethod
+    def start(cls) -> "PlotWorker | None":
+        """A worker process warming up; None (plots drawn in this process) when it cannot be started."""
+        try:
+            process = subprocess.Popen([sys.executable, "-m", "bench.plot_worker"], stdin=subprocess.PIPE,
+                                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        except OSError as exc:
+            log.warning("no plot worker (%s): the plots are drawn after the run", exc)
+            return None
+        return cls(process)
+
+    def draw(self, run_dir: Path, metrics: dict, data: PlotData) -> list[Path] | None:
+        """The plots of the run, drawn by the worker; None when it failed (draw them here then)."""
+        request = {"run_dir": str(run_dir), "metrics": _plot_metrics(metrics), "data": data.to_request()}
+        try:
+            out, err = self._process.communicate(json.dumps(request) + "\n", timeout=ANSWER_TIMEOUT_S)
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            self.stop()
+            log.warning("the plot worker did not answer (%s): drawing the plots here", exc)
+            return None
+        lines = [line for line in out.splitlines() if line.strip()]
+        if self._process.returncode != 0 or not lines:
+            log.warning("the plot worker failed (exit %s): %s; drawing the plots here", self._process.returncode,
+                        err.strip()[-500:] or "no answer")
+            return None
+        return [Path(p) for p in json.loads(lines[-1])]
+
+    def stop(self) -> None:
+        """End the worker without a request (a run that writes no report)."""
+        if self._process.poll() is None:
+            self._process.kill()
+        self._process.wait()
+
+
+def _plot_metrics(metrics: dict) -> dict:
+    """What of the metrics the plots use (titles, the log's start, absent quantities)."""
+    keys = ("index", "kind", "T", "t_request", "rms_error", "not_available")
+    return {"t_start": metrics["t_start"], "catalogue": {"absent": metrics.get("catalogue", {}).get("absent", [])},
+            "shifts": [{k: s[k] for k in keys if k in s} for s in metrics["shifts"]]}
+
+
+def serve() -> None:
+    """The worker: import and warm up matplotlib, then draw what the one request on stdin asks."""
+    from bench.plots import warm_up, write_plots
+
+    warm_up()
+    request = sys.stdin.readline()
+    if not request.strip():
+        return  # the run ended without a report
+    request = json.loads(request)
+    data = PlotData.from_request(request["data"])
+    try:
+        paths = write_plots(Path(request["run_dir"]), request["metrics"], data)
+    finally:
+        data.close()
+    print(json.dumps([str(p) for p in paths]), flush=True)
+
+
+if __name__ == "__main__":
+    serve()
