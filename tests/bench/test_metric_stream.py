@@ -1,0 +1,91 @@
+"""Figures computed frame by frame in bounded memory: the same as over the whole record at once."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import bench.shift_window as shift_window
+from bench.indexes import shift_indexes, tracking_error
+from bench.metrics import evaluate
+from bench.plot_data import Envelope
+from bench.shift_window import ShiftRecord, ShiftWindow
+
+import synthetic_logs as syn
+
+
+def _trajectory(tail_s: float):
+    """The synthetic shift's x and x* (1 ms samples), then ``tail_s`` of idling closed."""
+    t = np.arange(0.0, 1.4 + tail_s, syn.DT)
+    x_ref = np.array([syn.x_ref(v) for v in t])
+    x = x_ref + np.where((t >= syn.T0) & (t <= syn.T0 + syn.T), syn.OFFSET, 0.0)
+    return t, x, x_ref
+
+
+def test_a_shift_followed_by_a_long_idle_keeps_a_bounded_buffer_and_the_same_figures(monkeypatch):
+    monkeypatch.setattr(shift_window, "CHUNK", 500)
+    t, x, x_ref = _trajectory(tail_s=30.0)
+    record = ShiftRecord(0, 1, "full", syn.T, syn.T0)
+    window = ShiftWindow(record)
+    first, longest = 0, 0  #: the buffer up to the tracking window's end (it needs them all), and after
+    for tk, xk, rk in zip(t, x, x_ref):
+        window.add_position(float(tk), float(xk), float(rk))
+        if tk <= record.window_end + 1e-9:
+            first = max(first, len(window.t))
+        else:
+            longest = max(longest, len(window.t))
+    window.close()
+    assert first == int(round((record.window_end - syn.T0) / syn.DT)) + 1
+    assert longest < 500 and window.reduced  # 30 s of idling went through the buffer, 500 samples at a time
+    assert len(window.t) == 0
+    whole = shift_indexes(t, x, x_ref, kind="full", T=syn.T, t0=syn.T0)
+    figures = window.figures()
+    assert (figures["rms_error"], figures["max_error"], figures["samples"]) == \
+        (whole.rms_error, whole.max_error, whole.samples)
+    assert figures["opening_time"] == whole.opening_time and figures["closing_time"] == whole.closing_time
+    assert figures["traction_interruption"] == pytest.approx(whole.traction_interruption, rel=1e-12)
+    assert figures["rms_error"] == pytest.approx(syn.RMS, abs=2.5e-7)
+    assert figures["traction_interruption"] == pytest.approx(syn.TRACTION, abs=1e-5)
+
+
+def test_a_shift_takes_samples_from_its_request_to_the_next():
+    t, x, x_ref = _trajectory(tail_s=0.0)
+    record = ShiftRecord(0, 1, "full", syn.T, syn.T0, t_until=0.9)
+    window = ShiftWindow(record)
+    for tk, xk, rk in zip(t, x, x_ref):
+        window.add_position(float(tk), float(xk), float(rk))
+    window.close()
+    inside = t <= 0.9
+    whole = shift_indexes(t[inside], x[inside], x_ref[inside], kind="full", T=syn.T, t0=syn.T0, t_until=0.9)
+    assert window.figures()["samples"] == whole.samples == int(np.sum((t >= syn.T0 - 1e-12) & inside))
+    assert window.figures()["rms_error"] == whole.rms_error
+    rms, _, _ = tracking_error(t[inside], x[inside], x_ref[inside], syn.T0, syn.T0 + 0.85 * syn.T)
+    assert whole.rms_error == rms
+
+
+def test_figures_do_not_depend_on_how_the_shift_was_reduced(monkeypatch):
+    whole = evaluate(syn.frames(), syn.scenario())
+    monkeypatch.setattr(shift_window, "CHUNK", 64)
+    chunked = evaluate(syn.frames(), syn.scenario())
+    a, b = whole["shifts"][0], chunked["shifts"][0]
+    for key in ("rms_error", "max_error", "opening_time", "closing_time", "samples", "rms_error_vs_expected"):
+        assert a[key] == b[key], key
+    assert a["traction_interruption"] == pytest.approx(b["traction_interruption"], rel=1e-12)
+    assert whole["messages"] == chunked["messages"] and whole["ecu_events"] == chunked["ecu_events"]
+
+
+def test_the_envelope_keeps_every_extreme_in_a_bounded_number_of_buckets():
+    rng = np.random.default_rng(7)
+    t = np.arange(200_000) * 1e-3
+    y = rng.normal(size=t.size)
+    y[123_456] = 25.0  # one spike: the envelope must show it
+    env = Envelope(buckets=256)
+    for tk, yk in zip(t, y):
+        env.add(float(tk), float(yk))
+    assert len(env.index) <= 256
+    assert max(env.hi) == 25.0 and min(env.lo) == y.min()
+    k = np.floor((t - t[0]) / env.width).astype(int)  # each sample inside its bucket's band
+    lo, hi = dict(zip(env.index, env.lo)), dict(zip(env.index, env.hi))
+    assert all(lo[b] <= v <= hi[b] for b, v in zip(k[::997], y[::997]))
+    ts, ys = env.series()
+    assert ts.size == ys.size == 2 * len(env.index)
