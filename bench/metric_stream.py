@@ -21,17 +21,20 @@ from __future__ import annotations
 import math
 from collections import Counter
 
-from bench.plot_data import PlotData
+from bench.plot_data import SHIFT_CURVES, PlotData
 from bench.recorder import Frame
 from bench.shift_window import ShiftRecord, ShiftWindow
 from hil_common.codec import Codec
 from hil_common.mapping import Mapping
+from hil_common.quantities import QUANTITIES
 from hil_common.shift import KIND_OF_COMMAND
 
 SAME_INSTANT_S = 1e-12  #: frames this close in time are one instant (the hold's tolerance)
 #: quantities the figures follow (the rest of a frame is decoded for its unmapped values only)
 REFERENCES = ("position_ref", "pressure_ref", "ecu_state", "fault_code")
 TRUTHS = ("true_position", "true_chamber_pressure")
+REQUESTS = ("shift_command", "shift_time", "request_id")
+FOLLOWED = frozenset(REFERENCES + TRUTHS + REQUESTS + SHIFT_CURVES)
 
 
 class MessageStats:
@@ -102,11 +105,16 @@ class RunAccumulator:
         self.mapping: Mapping = scenario.mapping
         codec = codec or Codec()
         own = self.mapping.catalogue.own - set(self.mapping.messages)
-        #: (id, extended) -> (message name, length, the decoder's values() or None for the bench's own messages)
+        #: (id, extended) -> (message name, length, the decoder's values(), or None: the frame is only timed)
         self._readers: dict[tuple[int, bool], tuple[str, int, object]] = {}
         self._decoders = {name: self.mapping.decoder(name) for name in self.mapping.messages}
         for name, decoder in self._decoders.items():
-            self._readers[(decoder.frame_id, decoder.is_extended_id)] = (name, decoder.length, decoder.values)
+            carried = self.mapping.messages[name].quantities
+            # decoded when it carries a quantity the figures or plots follow, or a code that may
+            # have no bench name (counted as unmapped); a message of measurements alone is only timed
+            wanted = any(q in FOLLOWED or QUANTITIES[q].kind == "enum" for q in carried)
+            self._readers[(decoder.frame_id, decoder.is_extended_id)] = (name, decoder.length,
+                                                                         decoder.values if wanted else None)
         for m in codec.db.messages:
             if m.name in own:
                 self._readers[(m.frame_id, bool(m.is_extended_frame))] = (m.name, m.length, None)
