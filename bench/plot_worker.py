@@ -74,6 +74,11 @@ def _plot_metrics(metrics: dict) -> dict:
 
 def serve() -> None:
     """The worker: import and warm up matplotlib, then draw what the one request on stdin asks."""
+    import signal
+
+    # Ctrl-C reaches the whole process group: the run handles it (an interrupted run still gets its
+    # plots); a run that is killed closes this worker's stdin, which ends it
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     from bench.plots import warm_up, write_plots
 
     warm_up()
