@@ -113,6 +113,7 @@ def write_plots(run_dir: Path, metrics: dict, data: PlotData | None) -> list[Pat
         return paths  # no x*: no tracking error to draw
     t, e = data.tracking.series()
     fig = Figure(figsize=(8, 3.5))
+    fig.subplots_adjust(bottom=0.16)  # room for the time axis' label
     ax = fig.subplots()
     ax.plot(t - t_log, e * MM, linewidth=0.8)
     ax.set_xlabel("time [s]")
