@@ -130,6 +130,7 @@ class Recorder(can.Listener):
         self.notes: list[str] = []  #: trouble with a log copy (the ASC log is whole regardless)
         self.lockstep = lockstep
         self._pending: list[Frame] = []
+        self._pending_msgs: list[can.Message] = []  #: the same frames as handed to the ASC writer
         self._chunk = CHUNK_LOCKSTEP if lockstep else CHUNK_REALTIME
         self._fd = fd
         self._blf = self._mf4 = None
@@ -206,6 +207,7 @@ class Recorder(can.Listener):
                 self._writer.on_message_received(out)
                 self.frames += 1
                 self._pending.append(frame)
+                self._pending_msgs.append(out)
                 if len(self._pending) >= self._chunk:
                     self._hand_on()
             except OSError as exc:
@@ -213,15 +215,13 @@ class Recorder(can.Listener):
 
     def _hand_on(self) -> None:
         """The pending frames to the BLF and MF4 writers and the sinks (under the lock)."""
-        chunk, self._pending = self._pending, []
+        chunk, msgs, self._pending, self._pending_msgs = self._pending, self._pending_msgs, [], []
         if not chunk:
             return
         if self._blf is None:
             self._open_copies()
-        for f in chunk:
-            self._blf.on_message_received(can.Message(timestamp=f.t, arbitration_id=f.arbitration_id, data=f.data,
-                                                      is_extended_id=f.is_extended, is_fd=f.is_fd,
-                                                      bitrate_switch=f.bitrate_switch, is_rx=f.is_rx, channel=0))
+        for msg in msgs:  # the messages the ASC writer was handed: the same frames, the same times
+            self._blf.on_message_received(msg)
         if self._mf4 is not None:
             try:
                 self._mf4.add(chunk)

@@ -12,6 +12,7 @@ memory than a short one.
 
 from __future__ import annotations
 
+import functools
 import math
 from array import array
 from dataclasses import dataclass, field
@@ -44,6 +45,13 @@ class ShiftRecord:
     def window_end(self) -> float:
         """The end of the tracking window (the indexes' rms and max errors)."""
         return self.t_request + DURATION_FRACTION[self.kind] * self.T
+
+
+@functools.lru_cache(maxsize=64)
+def _expected(kind: str, T: float, x_start: float):
+    """The expected trajectory of a shift (a Python loop over its generator steps: computed once
+    per kind and T, however many times a soak run repeats the shift)."""
+    return expected_shift(kind, T, x_start)
 
 
 class ShiftWindow:
@@ -112,7 +120,7 @@ class ShiftWindow:
         rms, peak, n = tracking_error(t, x, x_ref, r.t_request, r.window_end)
         kind, T = r.expected or (r.kind, r.T)  # what the scenario asked for
         x_start = X_OPEN if kind == "close" else 0.0
-        x_exp = expected_shift(kind, T, x_start).at(t - r.t_request)
+        x_exp = _expected(kind, T, x_start).at(t - r.t_request)
         rms_exp, max_exp, _ = tracking_error(t, x, x_exp, r.t_request, r.window_end)
         pt, p2, p2_ref = (np.array(a, dtype=float)
                           for a in (self.pt, self.p2, self.p2_ref))
