@@ -2,7 +2,9 @@
 
 Each length runs in a fresh interpreter (its peak RSS is its own): a scenario of repeated full
 shifts filling that many simulated seconds, on the embedded bus, lockstep, no dashboard, with
-every output of a run (ASC, BLF, MF4 logs, metrics, plots). Printed per length: frames, wall
+every output of a run (ASC, BLF, MF4 logs, metrics, plots), after a discarded 1-s run that fills
+numba's cache (a first run of a checkout compiles the kernels, which costs memory too). Printed
+per length: frames, wall
 time of the whole run (``Orchestrator.run``) and of its post-run part (closing the logs, the
 figures, the report and plots), wall per simulated second, peak RSS (``ru_maxrss``) and the RSS
 before the run (imports). Floors: the longest run's peak within 100 MB of the shortest's, and
@@ -84,6 +86,9 @@ def main() -> None:
         print(json.dumps(one(args.one)))
         return
     lengths = [float(x) for x in args.lengths.split(",")]
+    # numba compiles the kernels once per checkout (its cache): a first run pays it in memory too
+    warm = subprocess.run([sys.executable, __file__, "--one", "1"], capture_output=True, text=True)
+    print(f"warm-up run (1 s, discarded): exit {warm.returncode}", flush=True)
     rows = []
     print(f"{'sim s':>7} {'shifts':>6} {'frames':>9} {'wall s':>8} {'post s':>7} {'wall/sim s':>10} "
           f"{'RSS ready':>9} {'peak MB':>8} {'asc MB':>7} {'status':>10}")
