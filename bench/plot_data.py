@@ -3,11 +3,12 @@
 Per shift the curves over its plot window (from 20 ms before the request to 1.3 T after a full
 shift, 0.75 T after an open or close): a window is filled while the run goes (the 20 ms before
 its request from a short history) and, once past, written to a spill file (a temporary file,
-removed by :meth:`PlotData.close`, the last process exit at the latest) until the report draws it, in this process or in the plot
-worker (:mod:`bench.plot_worker`, which reads the spill file by its name). Over the whole run the tracking error
-x - x* (the ECU's reference held at the truth instants, as the metrics use it) as a min/max
-envelope of at most :data:`ENVELOPE_BUCKETS` time buckets, whose width doubles as the run grows:
-the plot shows every excursion, however long the run.
+removed by :meth:`PlotData.close`; a killed run leaves it in the temporary folder) until the
+report draws it, in this process or in the plot worker (:mod:`bench.plot_worker`, which reads
+the spill file by its name). Over the whole run the tracking error x - x* (the ECU's reference
+held at the truth instants, as the metrics use it) as a min/max envelope of at most
+:data:`ENVELOPE_BUCKETS` time buckets, whose width doubles as the run grows: the plot shows
+every excursion, however long the run.
 """
 
 from __future__ import annotations
