@@ -6,8 +6,8 @@ every output of a run (ASC, BLF, MF4 logs, metrics, plots), after a discarded 1-
 numba's cache (a first run of a checkout compiles the kernels, which costs memory too). Printed
 per length: frames, wall
 time of the whole run (``Orchestrator.run``) and of its post-run part (closing the logs, the
-figures, the report and plots), wall per simulated second, peak RSS (``ru_maxrss``) and the RSS
-before the run (imports). Floors: the longest run's peak within 100 MB of the shortest's, and
+figures, the report and plots), wall per simulated second, peak RSS (``ru_maxrss``) of the run's
+process and of its plot worker, and the RSS before the run (imports). Floors: the longest run's peak within 100 MB of the shortest's, and
 wall time linear in run length (per simulated second, the longest run within 1.5x of the
 middle one's: the shortest carries the fixed costs).
 
@@ -74,6 +74,7 @@ def one(seconds: float) -> dict:
             "frames": result.metrics["frames"], "shifts": len(result.metrics["shifts"]), "wall_s": wall,
             "post_run_s": post.get("s"), "rss_start_mb": rss_start, "rss_ready_mb": rss_ready,
             "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "worker_peak_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024,
             "log_mb": {k: v / 1e6 for k, v in sizes.items()}}
 
 
@@ -91,7 +92,7 @@ def main() -> None:
     print(f"warm-up run (1 s, discarded): exit {warm.returncode}", flush=True)
     rows = []
     print(f"{'sim s':>7} {'shifts':>6} {'frames':>9} {'wall s':>8} {'post s':>7} {'wall/sim s':>10} "
-          f"{'RSS ready':>9} {'peak MB':>8} {'asc MB':>7} {'status':>10}")
+          f"{'RSS ready':>9} {'peak MB':>8} {'worker MB':>9} {'asc MB':>7} {'status':>10}")
     for seconds in lengths:
         out = subprocess.run([sys.executable, __file__, "--one", str(seconds)], capture_output=True, text=True)
         if out.returncode != 0:
@@ -100,7 +101,7 @@ def main() -> None:
         r = json.loads(out.stdout.strip().splitlines()[-1])
         rows.append(r)
         print(f"{r['seconds']:7.1f} {r['shifts']:6d} {r['frames']:9d} {r['wall_s']:8.2f} {r['post_run_s']:7.2f} "
-              f"{r['wall_s'] / r['seconds']:10.4f} {r['rss_ready_mb']:9.1f} {r['peak_mb']:8.1f} "
+              f"{r['wall_s'] / r['seconds']:10.4f} {r['rss_ready_mb']:9.1f} {r['peak_mb']:8.1f} {r['worker_peak_mb']:9.1f} "
               f"{r['log_mb'].get('bus.asc', 0):7.1f} {r['status'] + ('' if r['passed'] else ' FAIL'):>10}", flush=True)
     if len(rows) < 2:
         return
