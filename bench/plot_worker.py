@@ -4,7 +4,7 @@ Importing matplotlib and drawing the first figure (fonts, caches) cost about as 
 demo run's whole tick loop. A worker process started with the run does that on another core
 while the run goes, then waits; at the end it gets the plot data (:meth:`PlotData.to_request`,
 one JSON line on its stdin: the spill file by name), draws and answers with the paths it wrote
-(one JSON line on its stdout). Realtime runs do not start one (its start-up would compete with
+(one JSON line on its stdout, with its own peak memory). Realtime runs do not start one (its start-up would compete with
 the nodes' deadlines); they, ``clutch-bench report`` and any run whose worker is not there or
 fails draw in their own process, with the same :func:`bench.plots.write_plots`.
 
@@ -30,6 +30,7 @@ class PlotWorker:
 
     def __init__(self, process: subprocess.Popen):
         self._process = process
+        self.peak_mb: float | None = None  #: the worker's own peak RSS (VmHWM), once it has answered
 
     @classmethod
     def start(cls) -> "PlotWorker | None":
@@ -56,7 +57,9 @@ class PlotWorker:
             log.warning("the plot worker failed (exit %s): %s; drawing the plots here", self._process.returncode,
                         err.strip()[-500:] or "no answer")
             return None
-        return [Path(p) for p in json.loads(lines[-1])]
+        answer = json.loads(lines[-1])
+        self.peak_mb = answer.get("peak_mb")
+        return [Path(p) for p in answer["paths"]]
 
     def stop(self) -> None:
         """End the worker without a request (a run that writes no report)."""
@@ -91,7 +94,18 @@ def serve() -> None:
         paths = write_plots(Path(request["run_dir"]), request["metrics"], data)
     finally:
         data.close()
-    print(json.dumps([str(p) for p in paths]), flush=True)
+    print(json.dumps({"paths": [str(p) for p in paths], "peak_mb": _peak_mb()}), flush=True)
+
+
+def _peak_mb() -> float | None:
+    """This process's peak RSS since its exec (``VmHWM``; ``ru_maxrss`` would count the fork's copy of the run)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return None
 
 
 if __name__ == "__main__":

@@ -74,7 +74,7 @@ def one(seconds: float) -> dict:
             "frames": result.metrics["frames"], "shifts": len(result.metrics["shifts"]), "wall_s": wall,
             "post_run_s": post.get("s"), "rss_start_mb": rss_start, "rss_ready_mb": rss_ready,
             "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-            "worker_peak_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024,
+            "worker_peak_mb": getattr(orchestrator.plotter, "peak_mb", None),
             "log_mb": {k: v / 1e6 for k, v in sizes.items()}}
 
 
@@ -101,7 +101,7 @@ def main() -> None:
         r = json.loads(out.stdout.strip().splitlines()[-1])
         rows.append(r)
         print(f"{r['seconds']:7.1f} {r['shifts']:6d} {r['frames']:9d} {r['wall_s']:8.2f} {r['post_run_s']:7.2f} "
-              f"{r['wall_s'] / r['seconds']:10.4f} {r['rss_ready_mb']:9.1f} {r['peak_mb']:8.1f} {r['worker_peak_mb']:9.1f} "
+              f"{r['wall_s'] / r['seconds']:10.4f} {r['rss_ready_mb']:9.1f} {r['peak_mb']:8.1f} {r['worker_peak_mb'] or float('nan'):9.1f} "
               f"{r['log_mb'].get('bus.asc', 0):7.1f} {r['status'] + ('' if r['passed'] else ' FAIL'):>10}", flush=True)
     if len(rows) < 2:
         return
