@@ -67,6 +67,8 @@ class LockstepDriver:
         self.wire: WireModel | None = None
         self.stop_sent = False
         self.scheduler: LockstepScheduler | None = None
+        #: the tick loop's cost: wall and CPU seconds (this thread) and ticks run (benchmarks read it)
+        self.loop_figures: dict = {"wall_s": 0.0, "cpu_s": 0.0, "ticks": 0}
 
     def execute(self) -> None:
         run = self.run
@@ -89,7 +91,8 @@ class LockstepDriver:
             self.wire = self._wire(channel)
         ticks = int(math.ceil(run.scenario.duration / run.tick_s - 1e-9)) + 1
         recorder.start_clock()
-        wall0 = time.monotonic()
+        wall0, cpu0 = time.monotonic(), time.thread_time()
+        tick = 0
         try:
             for tick in range(ticks):
                 if run.stop_event.is_set():
@@ -102,6 +105,8 @@ class LockstepDriver:
                     host.check()
                     run.progress()
         finally:
+            self.loop_figures = {"wall_s": time.monotonic() - wall0, "cpu_s": time.thread_time() - cpu0,
+                                 "ticks": tick + 1}
             # the run's own outcome matters more than a failed goodbye
             self.stop_sent = run.bounded("the lockstep STOP", sched.stop) is None
         run.progress()
