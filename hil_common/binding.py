@@ -17,16 +17,16 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import can
 from cantools.database.can import Message, Signal
 
-from hil_common.binding_codegen import (UNMAPPED, compile_decoder, compile_encoder, compile_page_decoder,
-                                        compile_page_encoders, pages_supported)
+from hil_common.binding_codegen import (UNMAPPED, compile_decoder, compile_encoder, compile_overlay,
+                                        compile_page_decoder, compile_page_encoders, pages_supported)
 from hil_common.e2e_profiles import E2ECheckStatus, E2EReceiver, E2ESender
 from hil_common.errors import DecodeError, EncodeError
-from hil_common.fastcodec import field_layout, raw_bits, supports
+from hil_common.fastcodec import field_layout, supports
 
 __all__ = ["UNMAPPED", "FrameDecoder", "FrameEncoder", "Reception", "signal_bits"]
 
@@ -93,6 +93,7 @@ class FrameEncoder(_Binding):
         elif self._generated:
             self._encode_into = compile_encoder(self.name, message, bindings, self._template, alive)
         self.pages = spec.pages
+        self._overlays: dict[tuple[str, ...], Callable] = {}  #: compiled overlays by the signals they write
         if spec.multiplexer is not None:
             self._page_signals = {page: {s.name for s in message.signals
                                          if s.multiplexer_ids is None or page in s.multiplexer_ids}
@@ -152,20 +153,18 @@ class FrameEncoder(_Binding):
 
     def _overlay(self, signals: dict, clipped: list | None) -> None:
         """Write ``signals`` (constant signals of this message) over their constants in the buffer."""
-        for name, value in signals.items():
-            if name not in self.spec.constants:
-                raise EncodeError(f'message "{self.name}": signal "{name}" is not one of the signals no quantity '
-                                  f"drives ({sorted(self.spec.constants)})")
-            f = field_layout(self._signals[name], self.length)
-            if not f.minimum <= value <= f.maximum:
-                if clipped is None:
-                    raise EncodeError(f'signal "{name}" of message "{self.name}": value {value!r} is outside its '
-                                      f"range [{f.minimum:g}, {f.maximum:g}]")
-                value = min(max(value, f.minimum), f.maximum)
-                clipped.append(name)
-            order = "big" if f.big_endian else "little"
-            word = int.from_bytes(self._buf, order) & ~(((1 << f.length) - 1) << f.shift)
-            self._buf[:] = (word | raw_bits(f, value)).to_bytes(self.length, order)
+        names = tuple(signals)
+        overlay = self._overlays.get(names)
+        if overlay is None:
+            for name in names:
+                if name not in self.spec.constants:
+                    raise EncodeError(f'message "{self.name}": signal "{name}" is not one of the signals no quantity '
+                                      f"drives ({sorted(self.spec.constants)})")
+            overlay = self._overlays[names] = compile_overlay(self.name, self._message, names)
+        try:
+            overlay(self._buf, signals, clipped)
+        except TypeError:
+            raise EncodeError(f'message "{self.name}": a signal value is not a number: {signals}') from None
 
     def _fill(self, signals: dict, values: dict, present: set | None) -> None:
         try:
@@ -235,6 +234,11 @@ class FrameDecoder(_Binding):
                                                 self.unknown_pages)
         else:
             self._decode = compile_decoder(self.name, message, bindings, self.unmapped) if self._generated else None
+        #: payload -> (quantities, None or why one is outside its range): the node's hot path
+        self._checked = None
+        if spec.multiplexer is None and self._generated:
+            self._checked = compile_decoder(self.name, message, bindings, self.unmapped, limits=self.limits,
+                                            problem=self.out_of_range)
 
     def check(self, data: bytes) -> E2ECheckStatus:
         """The frame's E2E status (OK for an unprotected message); counts are updated."""
@@ -267,6 +271,18 @@ class FrameDecoder(_Binding):
                 return (f'{self.name}.{b.signal} ({q}) must be within [{lo:g}, {hi:g}] '
                         f'{b.quantity.unit if b.quantity.kind == "real" else ""}'.rstrip() + f", got {value!r}")
         return None
+
+    def checked(self, data: bytes) -> tuple[dict, str | None]:
+        """The quantities a payload of the right length carries and :meth:`out_of_range`'s verdict on
+        them, in one pass (no E2E check; the caller checked the length).
+
+        Raises:
+            DecodeError: the payload cannot be decoded (cantools' path).
+        """
+        if self._checked is not None:
+            return self._checked(data)
+        values = self.values(data)
+        return values, self.out_of_range(values)
 
     def values(self, data: bytes) -> dict:
         """The quantities a payload carries, without an E2E check (for logs and offline reads)."""

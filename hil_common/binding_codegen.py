@@ -5,11 +5,13 @@ conversion of each quantity (SI -> signal value, a bench code -> the ECU's value
 wrapped to its modulo) is fused with the packing of its signal, and the signals no quantity drives
 (constants, start values, the E2E header's zeros) are packed once, at build time, into constant
 words. The arithmetic is the unfused path's, term for term: ``(x - offset) / gain`` then the
-codec's ``round((v - offset) / scale)``; ``gain * (raw * scale + offset) + offset`` back.
+codec's ``round((v - offset) / scale)``; ``gain * (raw * scale + offset) + offset`` back (a conversion with gain 1 and offset 0 is left out
+when encoding: ``(x - 0) / 1`` is ``x``, and the packing's arithmetic is the same on either).
 """
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from typing import Callable
 
@@ -55,7 +57,9 @@ def compile_encoder(name: str, message: Message, bindings, constants: dict[str, 
         f = fields[b.signal]
         driven.append(f)
         kind = b.quantity.kind
-        if kind == "real":
+        if kind == "real" and b.conversion.offset == 0 and b.conversion.gain == 1:
+            value = f"q[{b.quantity.name!r}]"  # (x - 0) / 1 is x: the arithmetic below is the same on it
+        elif kind == "real":
             value = f"(q[{b.quantity.name!r}] - {b.conversion.offset!r}) / {b.conversion.gain!r}"
         elif kind == "enum":
             namespace[f"T{i}"] = dict(b.to_ecu)
@@ -72,30 +76,71 @@ def compile_encoder(name: str, message: Message, bindings, constants: dict[str, 
     return namespace["encode_into"]
 
 
-def compile_decoder(name: str, message: Message, bindings, unmapped: Counter) -> Callable:
+def compile_overlay(name: str, message: Message, signals: tuple[str, ...]) -> Callable:
+    """``overlay(buf, values, clipped)``: write the physical ``values`` of ``signals`` (signals no
+    quantity drives) over what ``buf`` holds in their bits, the rest of the frame unchanged; a value
+    outside its signal's range raises or is clipped and named (``clipped``), as the encoder does."""
+    fields = [field_layout(s, message.length) for s in message.signals if s.name in signals]
+    length = message.length
+    namespace: dict = {"_from_bytes": int.from_bytes, "round": round}
+    lines = ["def overlay(buf, values, clipped):"]
+    for order in ("little", "big"):
+        group = [(i, f) for i, f in enumerate(fields) if f.big_endian == (order == "big")]
+        if not group:
+            continue
+        keep = ~sum(((1 << f.length) - 1) << f.shift for _, f in group) & ((1 << 8 * length) - 1)
+        word = "be" if order == "big" else "le"
+        lines.append(f"    {word} = _from_bytes(buf, {order!r}) & {keep}")
+        for i, f in group:
+            lines += pack_statements(f, i, f"values[{f.name!r}]")
+        lines.append(f"    buf[:] = {word}.to_bytes({length}, {order!r})")
+    namespace["_out_of_range"] = lambda index, v, clipped: out_of_range(name, fields[index], v, clipped)
+    exec(compile("\n".join(lines), f"<overlay {name}>", "exec"), namespace)
+    return namespace["overlay"]
+
+
+def compile_decoder(name: str, message: Message, bindings, unmapped: Counter, *, limits: dict | None = None,
+                    problem: Callable | None = None) -> Callable:
     """``decode(data) -> {quantity: value}`` for one message; enumerated values without a bench
-    name decode as UNMAPPED and are counted in ``unmapped`` by (quantity, ECU value)."""
+    name decode as UNMAPPED and are counted in ``unmapped`` by (quantity, ECU value).
+
+    With ``limits`` (quantity -> (lo, hi), what the decoder's ``out_of_range`` checks) and
+    ``problem`` (values -> the reason one is outside, its ``out_of_range``), the function is
+    ``decode(data) -> (quantities, None or the reason)``: the range check fused into the decoding,
+    so an accepted frame costs one comparison per quantity.
+    """
     fields = {s.name: field_layout(s, message.length) for s in message.signals}
     used = [fields[b.signal] for b in bindings]
-    namespace: dict = {"_from_bytes": int.from_bytes, "int": int, "_unmapped": unmapped, "UNMAPPED": UNMAPPED}
+    namespace: dict = {"_from_bytes": int.from_bytes, "int": int, "_unmapped": unmapped, "UNMAPPED": UNMAPPED,
+                       "inf": math.inf, "_problem": problem}
     lines = ["def decode(data):"] + load_statements(used)
-    items = []
+    items, checks = [], []
     for i, b in enumerate(bindings):
         more, physical = unpack_statements(fields[b.signal], i)
         lines += more
         q, kind = b.quantity.name, b.quantity.kind
         if kind == "real":
-            items.append(f"{q!r}: {b.conversion.gain!r} * ({physical}) + {b.conversion.offset!r}")
+            lines.append(f"    v{i} = {b.conversion.gain!r} * ({physical}) + {b.conversion.offset!r}")
         elif kind == "enum":
             namespace[f"T{i}"] = dict(b.to_bench)
             lines.append(f"    p{i} = {physical}")
-            lines.append(f"    c{i} = T{i}.get(p{i}, UNMAPPED)")
-            lines.append(f"    if c{i} == UNMAPPED:")
+            lines.append(f"    v{i} = T{i}.get(p{i}, UNMAPPED)")
+            lines.append(f"    if v{i} == UNMAPPED:")
             lines.append(f"        _unmapped[({q!r}, p{i})] += 1")
-            items.append(f"{q!r}: c{i}")
         else:
-            items.append(f"{q!r}: int({physical})")
-    lines.append("    return {" + ", ".join(items) + "}")
+            lines.append(f"    v{i} = int({physical})")
+        items.append(f"{q!r}: v{i}")
+        if limits is not None and q in limits:
+            lo, hi = limits[q]
+            checks.append(f"{float(lo)!r} <= v{i} <= {float(hi)!r}")
+    lines.append("    d = {" + ", ".join(items) + "}")
+    if limits is None:
+        lines.append("    return d")
+    else:
+        if checks:
+            lines.append(f"    if {' and '.join(checks)}:")
+            lines.append("        return d, None")
+        lines.append("    return d, _problem(d)" if checks else "    return d, None")
     exec(compile("\n".join(lines), f"<bound decode {name}>", "exec"), namespace)
     return namespace["decode"]
 

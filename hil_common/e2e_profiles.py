@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Callable
 
 from e2e import p01, p02, p04, p05, p06, p07, p11
@@ -177,27 +178,28 @@ def _counter_access(settings: E2ESettings) -> tuple[Callable[[bytes], int], Call
 
 
 def _library(settings: E2ESettings) -> tuple[Callable[[bytearray], None], Callable[[bytes], bool], bool]:
-    """The library's protect and check, bound to the settings; and whether check needs a mutable buffer."""
+    """The library's protect and check, bound to the settings (``functools.partial``: no Python frame
+    between a caller and the C code); and whether check needs a mutable buffer."""
     s, n, o = settings, settings.length, settings.offset
     if s.profile == 1:
         mode = _P01_MODES[s.data_id_mode]
-        return (lambda b: p01.e2e_p01_protect(b, s.data_id, data_id_mode=mode, length=n, offset=o,
-                                              increment_counter=False),
-                lambda d: p01.e2e_p01_check(d, s.data_id, data_id_mode=mode, length=n, offset=o), True)
+        return (partial(p01.e2e_p01_protect, data_id=s.data_id, data_id_mode=mode, length=n, offset=o,
+                        increment_counter=False),
+                partial(p01.e2e_p01_check, data_id=s.data_id, data_id_mode=mode, length=n, offset=o), True)
     if s.profile == 11:
         mode = _P11_MODES[s.data_id_mode]
-        return (lambda b: p11.e2e_p11_protect(b, s.data_id, data_id_mode=mode, length=n, offset=o,
-                                              increment_counter=False),
-                lambda d: p11.e2e_p11_check(d, s.data_id, data_id_mode=mode, length=n, offset=o), True)
+        return (partial(p11.e2e_p11_protect, data_id=s.data_id, data_id_mode=mode, length=n, offset=o,
+                        increment_counter=False),
+                partial(p11.e2e_p11_check, data_id=s.data_id, data_id_mode=mode, length=n, offset=o), True)
     if s.profile == 2:
         ids = bytes(s.data_id_list)
-        return (lambda b: p02.e2e_p02_protect(b, ids, length=n, increment_counter=False),
-                lambda d: p02.e2e_p02_check(d, ids, length=n), False)
+        return (partial(p02.e2e_p02_protect, data_id_list=ids, length=n, increment_counter=False),
+                partial(p02.e2e_p02_check, data_id_list=ids, length=n), False)
     module = {4: p04, 5: p05, 6: p06, 7: p07}[s.profile]
     protect = getattr(module, f"e2e_p{s.profile:02d}_protect")
     check = getattr(module, f"e2e_p{s.profile:02d}_check")
-    return (lambda b: protect(b, s.data_id, length=n, offset=o, increment_counter=False),
-            lambda d: check(d, s.data_id, length=n, offset=o), False)
+    return (partial(protect, data_id=s.data_id, length=n, offset=o, increment_counter=False),
+            partial(check, data_id=s.data_id, length=n, offset=o), False)
 
 
 def _checked(settings: E2ESettings, frame_length: int) -> E2ESettings:

@@ -64,33 +64,45 @@ class SharedFrame(can.Message):
         raise AttributeError(f"a frame received from the embedded bus cannot be changed (tried to delete {name!r})")
 
 
+class _Unsealed(can.Message):
+    """A frame being filled in by :func:`share` (plain slot stores), sealed as a :class:`SharedFrame`
+    by assigning its class: the layouts are the same, only the two attribute hooks differ."""
+
+    __slots__ = ()
+
+
 def share(msg: can.Message, timestamp: float, channel: Hashable, is_rx: bool) -> SharedFrame:
     """An immutable copy of ``msg`` stamped ``timestamp`` (the one copy a send makes)."""
-    frame = SharedFrame.__new__(SharedFrame)
-    data = bytes(msg.data) if msg.data is not None else b""
-    _set(frame, "timestamp", timestamp)
-    _set(frame, "arbitration_id", int(msg.arbitration_id))
-    _set(frame, "is_extended_id", bool(msg.is_extended_id))
-    _set(frame, "is_remote_frame", bool(msg.is_remote_frame))
-    _set(frame, "is_error_frame", bool(msg.is_error_frame))
-    _set(frame, "channel", channel)
-    _set(frame, "dlc", int(msg.dlc))
-    _set(frame, "data", data)
-    _set(frame, "is_fd", bool(msg.is_fd))
-    _set(frame, "is_rx", is_rx)
-    _set(frame, "bitrate_switch", bool(msg.bitrate_switch))
-    _set(frame, "error_state_indicator", bool(msg.error_state_indicator))
+    frame = _new(_Unsealed)
+    frame.timestamp = timestamp
+    frame.arbitration_id = int(msg.arbitration_id)
+    frame.is_extended_id = bool(msg.is_extended_id)
+    frame.is_remote_frame = bool(msg.is_remote_frame)
+    frame.is_error_frame = bool(msg.is_error_frame)
+    frame.channel = channel
+    frame.dlc = int(msg.dlc)
+    frame.data = bytes(msg.data) if msg.data is not None else b""
+    frame.is_fd = bool(msg.is_fd)
+    frame.is_rx = is_rx
+    frame.bitrate_switch = bool(msg.bitrate_switch)
+    frame.error_state_indicator = bool(msg.error_state_indicator)
+    _set(frame, "__class__", SharedFrame)
     return frame
 
 
 def restamp(frame: SharedFrame, timestamp: float, is_rx: bool) -> SharedFrame:
     """The same frame with another timestamp and direction (delivery after its wire time, own echo)."""
-    copy = SharedFrame.__new__(SharedFrame)
-    for name in can.Message.__slots__[1:]:
+    copy = _new(_Unsealed)
+    for name in _SLOTS:
         _set(copy, name, getattr(frame, name))
-    _set(copy, "timestamp", timestamp)
-    _set(copy, "is_rx", is_rx)
+    copy.timestamp = timestamp
+    copy.is_rx = is_rx
+    _set(copy, "__class__", SharedFrame)
     return copy
+
+
+_new = object.__new__
+_SLOTS = tuple(name for name in can.Message.__slots__ if name != "__weakref__")
 
 
 class EmbeddedChannel:
@@ -151,7 +163,9 @@ class EmbeddedChannel:
                 if handle.receive_own_messages:
                     handle._put(restamp(frame, frame.timestamp, False))
             else:
-                handle._put(frame)
+                handle._queue.append(frame)  # EmbeddedBus._put, inline: this runs for every frame and receiver
+                if handle._waiting:
+                    handle._wake.set()
 
 
 _channels: dict[Hashable, EmbeddedChannel] = {}

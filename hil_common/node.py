@@ -53,6 +53,13 @@ class TxEntry:
     next_page: int = 0
     next_due_ns: int = 0
     sent: int = 0
+    #: the frame handed to ``bus.send``, re-used for every frame of this message (a bus copies or
+    #: serialises a frame when it is sent: python-can's interfaces and the embedded bus all do)
+    msg: can.Message | None = None
+
+    def __post_init__(self):
+        self.msg = can.Message(arbitration_id=self.frame_id, is_extended_id=self.is_extended, is_fd=self.is_fd,
+                               bitrate_switch=self.bitrate_switch, check=False)
 
     @property
     def e2e(self) -> E2ESender | None:
@@ -82,25 +89,71 @@ class RxEntry:
     def decode(self, data: bytes) -> dict[str, float]:
         return self.decoder.values(data) if self.decoder is not None else self.codec.decode(data)
 
+    def checked(self, data: bytes) -> tuple[dict[str, float], str | None]:
+        """The values and why one is outside its declared range (None: all within), in one pass."""
+        if self.decoder is not None:
+            return self.decoder.checked(data)
+        values = self.codec.decode(data)
+        return values, self.codec.out_of_range(values)
+
     def out_of_range(self, values: dict[str, float]) -> str | None:
         return self.decoder.out_of_range(values) if self.decoder is not None else self.codec.out_of_range(values)
+
+
+class Tally(Counter):
+    """A :class:`~collections.Counter` that keeps its total as it is counted (``total_count``), so a
+    node can report its rejected frames every status frame without summing its counters."""
+
+    def __init__(self, *args, **kwargs):
+        self.total_count = 0
+        super().__init__(*args, **kwargs)
+
+    def __setitem__(self, key, value):
+        self.total_count += value - self.get(key, 0)
+        super().__setitem__(key, value)
+
+    def __delitem__(self, key):
+        self.total_count -= self.get(key, 0)
+        super().__delitem__(key)
+
+    def clear(self):
+        self.total_count = 0
+        super().clear()
+
+    def update(self, *args, **kwargs):  # Counter.update fills an empty counter through dict.update
+        super().update(*args, **kwargs)
+        self.total_count = sum(self.values())
+
+    def pop(self, key, *default):
+        self.total_count -= self.get(key, 0)
+        return super().pop(key, *default)
+
+    def popitem(self):
+        key, value = super().popitem()
+        self.total_count -= value
+        return key, value
+
+    def setdefault(self, key, default=None):
+        if key not in self:
+            self[key] = default
+        return self[key]
 
 
 @dataclass
 class RxStats:
     """Frames a node could not use, counted and reported instead of raised (by message name)."""
 
-    unknown_ids: Counter = field(default_factory=Counter)  #: by id: no DBC message, extended, error, remote
-    decode_errors: Counter = field(default_factory=Counter)  #: cannot be decoded: wrong length, or the decoder refused
-    e2e_rejected: Counter = field(default_factory=Counter)  #: CRC error or repeated counter
-    out_of_range: Counter = field(default_factory=Counter)  #: a decoded value outside its declared range
-    refused: Counter = field(default_factory=Counter)  #: content the node's own check refused
+    unknown_ids: Counter = field(default_factory=Tally)  #: by id: no DBC message, extended, error, remote
+    decode_errors: Counter = field(default_factory=Tally)  #: cannot be decoded: wrong length, or the decoder refused
+    e2e_rejected: Counter = field(default_factory=Tally)  #: CRC error or repeated counter
+    out_of_range: Counter = field(default_factory=Tally)  #: a decoded value outside its declared range
+    refused: Counter = field(default_factory=Tally)  #: content the node's own check refused
 
     @property
     def rejected(self) -> int:
         """Every frame counted here."""
-        return sum(sum(c.values()) for c in (self.unknown_ids, self.decode_errors,
-                                              self.e2e_rejected, self.out_of_range, self.refused))
+        return sum(c.total_count if isinstance(c, Tally) else sum(c.values())
+                   for c in (self.unknown_ids, self.decode_errors, self.e2e_rejected, self.out_of_range, self.refused))
 
     def as_dict(self) -> dict[str, dict[str, int]]:
         return {k: dict(v) for k, v in vars(self).items()}
@@ -110,11 +163,12 @@ class RxStats:
 class TxStats:
     """Values a node produced that its frames could not carry: clipped to the signal's range."""
 
-    clipped: Counter = field(default_factory=Counter)  #: "MESSAGE.Signal" -> frames in which it was clipped
+    clipped: Counter = field(default_factory=Tally)  #: "MESSAGE.Signal" -> frames in which it was clipped
 
     @property
     def values_clipped(self) -> int:
-        return sum(self.clipped.values())
+        c = self.clipped
+        return c.total_count if isinstance(c, Tally) else sum(c.values())
 
 
 class RateLimitedLog:
@@ -200,6 +254,10 @@ class NodeABC(abc.ABC):
         self.rx = self._build_rx(rx_periods or {}, timeout_factor)
         self.monitors: dict[str, MessageMonitor] = {name: e.monitor for name, e in self.rx.items()}
         self._rx_by_key = {key: self.rx[name] for key, name in self._keys(self.rx).items()}
+        #: the same by frame key (identifier, bit 31 set for an extended one): the hot path's dispatch
+        self._rx_by_int = {_frame_key(fid, ext): entry for (fid, ext), entry in self._rx_by_key.items()}
+        self._monitor_list = list(self.monitors.items())
+        self._tx_list = list(self.tx.items())
         #: every (id, extended) of either catalogue: a frame there that this node does not consume is not unknown
         self._known = set(self.mapping.catalogue.by_key()) | {(m.frame_id, bool(m.is_extended_frame))
                                                                for m in self.codec.db.messages}
@@ -271,31 +329,32 @@ class NodeABC(abc.ABC):
         decoding, every value within its signal's declared range, then the node's own
         :meth:`_check`. Only a frame that passed all of them reaches :meth:`_on_message`.
         """
-        key = (msg.arbitration_id, bool(msg.is_extended_id))
-        if key not in self._known or msg.is_error_frame or msg.is_remote_frame:
-            self.rx_stats.unknown_ids[hex(msg.arbitration_id) + ("x" if key[1] else "")] += 1
-            return
-        entry = self._rx_by_key.get(key)
-        if entry is None:
-            return  # a message of the catalogues this node does not consume (e.g. another node's ack)
+        ext = msg.is_extended_id
+        entry = self._rx_by_int.get(msg.arbitration_id | _EXTENDED if ext else msg.arbitration_id)
+        if entry is None or msg.is_error_frame or msg.is_remote_frame:
+            key = (msg.arbitration_id, bool(ext))
+            if key not in self._known or msg.is_error_frame or msg.is_remote_frame:
+                self.rx_stats.unknown_ids[hex(msg.arbitration_id) + ("x" if key[1] else "")] += 1
+            return  # else a message of the catalogues this node does not consume (e.g. another node's ack)
         name = entry.name
-        if len(msg.data) != entry.length:
+        data = msg.data
+        if len(data) != entry.length:
             self.rx_stats.decode_errors[name] += 1  # checked before E2E, which needs the whole payload
-            self._reject(name, "undecodable", f"{len(msg.data)} bytes, expected {entry.length}", arrival_ns)
+            self._reject(name, "undecodable", f"{len(data)} bytes, expected {entry.length}", arrival_ns)
             return
-        data = bytes(msg.data)
+        if type(data) is not bytes:
+            data = bytes(data)
         status = entry.monitor.observe(arrival_ns, frame_ts_ns, data)
-        if not status.accepted:
+        if status is not _OK and status is not _OKSOMELOST:
             self.rx_stats.e2e_rejected[name] += 1
             self._on_e2e_error(name, status, arrival_ns)
             return
         try:
-            values = entry.decode(data)
+            values, problem = entry.checked(data)
         except DecodeError as exc:
             self.rx_stats.decode_errors[name] += 1
             self._reject(name, "undecodable", str(exc), arrival_ns)
             return
-        problem = entry.out_of_range(values)
         if problem is not None:
             self.rx_stats.out_of_range[name] += 1
             self._reject(name, "out of range", problem, arrival_ns)
@@ -334,18 +393,18 @@ class NodeABC(abc.ABC):
 
     def step(self, now_ns: int) -> None:
         """One tick: timeouts, the node's own work, then every periodic message that is due."""
-        for name, monitor in self.monitors.items():
-            if monitor.update(now_ns):
+        for name, monitor in self._monitor_list:
+            if now_ns > monitor.deadline_ns and monitor.update(now_ns):
                 self._on_timeout(name, now_ns)
         self._tick(now_ns)
-        for name, entry in self.tx.items():
-            if entry.period_ns is None or now_ns < entry.next_due_ns:
+        for name, entry in self._tx_list:
+            if now_ns < entry.next_due_ns or entry.period_ns is None:
                 continue
             while entry.next_due_ns <= now_ns:  # absolute schedule; missed slots are not burst
                 entry.next_due_ns += entry.period_ns
             values = self._compose(name, now_ns)
             if values is not None:
-                self.send(name, values, now_ns, clip=True)
+                self._send_entry(entry, values, now_ns, True)
 
     def send(self, name: str, values: dict[str, float], now_ns: int, *, clip: bool = False) -> can.Message:
         """Encode (E2E and alive counters included) and send one frame.
@@ -359,27 +418,37 @@ class NodeABC(abc.ABC):
             clip: clip values outside their signal's range (counted in :attr:`tx_stats`) instead
                 of raising :class:`EncodeError`; periodic frames, which carry what the node's
                 physics or control law produced, are sent so.
+
+        Returns:
+            The frame sent; the node re-uses it for the message's next frame (copy it to keep it).
         """
         entry = self.tx.get(name)
         if entry is None:
             raise ValueError(must_be("name", f"a message node {self.NAME} sends ({sorted(self.tx)})", name))
-        coder = entry.encoder if entry.encoder is not None else entry.codec
-        args = (values,)
-        if entry.encoder is not None:
+        return self._send_entry(entry, values, now_ns, clip)
+
+    def _send_entry(self, entry: TxEntry, values: dict[str, float], now_ns: int, clip: bool) -> can.Message:
+        name = entry.name
+        encoder = entry.encoder
+        if encoder is not None:
             page = None
             if entry.pages:
                 page = entry.pages[entry.next_page]
                 entry.next_page = (entry.next_page + 1) % len(entry.pages)
-            args = (values, page, self._own_signals(name))
-        if clip:
-            data, clipped = coder.encode_clipped(*args)
-            if clipped:
-                self._count_clipped(name, clipped, now_ns)
+            own = self._own_signals(name)
+            if clip:
+                data, clipped = encoder.encode_clipped(values, page, own)
+            else:
+                data, clipped = encoder.encode(values, page, own), ()
+        elif clip:
+            data, clipped = entry.codec.encode_clipped(values)
         else:
-            data = coder.encode(*args)
-        data = self._mangle(name, data)
-        msg = can.Message(arbitration_id=entry.frame_id, data=data, is_extended_id=entry.is_extended,
-                          is_fd=entry.is_fd, bitrate_switch=entry.bitrate_switch)
+            data, clipped = entry.codec.encode(values), ()
+        if clipped:
+            self._count_clipped(name, clipped, now_ns)
+        msg = entry.msg
+        msg.data = data = self._mangle(name, data)
+        msg.dlc = len(data)
         self.bus.send(msg)
         entry.sent += 1
         return msg
@@ -433,6 +502,14 @@ class NodeABC(abc.ABC):
     def _mangle(self, name: str, data: bytes | bytearray) -> bytes | bytearray:
         """Last look at an outgoing payload, after E2E protection (fault injection overrides this)."""
         return data
+
+
+_EXTENDED = 1 << 31  #: bit 31 of a frame key: an extended identifier (29 bits) in one int with the standard ones
+_OK, _OKSOMELOST = E2ECheckStatus.OK, E2ECheckStatus.OKSOMELOST  #: the statuses whose data may be used
+
+
+def _frame_key(frame_id: int, extended: bool) -> int:
+    return frame_id | _EXTENDED if extended else frame_id
 
 
 def _reject_unknown(option: str, given: dict, known) -> None:

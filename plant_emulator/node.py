@@ -47,6 +47,10 @@ PIPELINE_BY_CHOICE = {int(p): preset_name(p) for p in Pipeline}
 DRIVER_OFF_BY_COMMAND, DRIVER_ON, DRIVER_OFF_TIMEOUT = (DriverState.OFF_BY_COMMAND, DriverState.ON,
                                                         DriverState.OFF_TIMEOUT)
 FAULT_TYPES = tuple(PlantFault)
+#: the faults the per-cycle path tests for, as module constants (an enum's attribute costs a lookup)
+_NO_FAULT, _SILENCE, _FREEZE, _CRC_CORRUPT, _OFFSET = (PlantFault.NONE, PlantFault.SENSOR_SILENCE,
+                                                       PlantFault.SENSOR_COUNTER_FREEZE,
+                                                       PlantFault.SENSOR_CRC_CORRUPT, PlantFault.POSITION_OFFSET)
 CONFIG_NONE, CONFIG_APPLIED, CONFIG_REFUSED = ConfigState.NONE, ConfigState.APPLIED, ConfigState.REFUSED
 DEFAULT_COMMAND_TIMEOUT_FACTOR = 10.0
 
@@ -104,6 +108,7 @@ class PlantNode(NodeABC):
         self._ps_sensor_max = self._carried_max("supply_pressure")
         self._ps_fault_max = self.codec["PLANT_CONFIG"].message.get_signal_by_name("SupplyPressureSetting").maximum
         self._values: dict[str, float] | None = None  #: the quantities of the current sample (built once per tick)
+        self._sensor_set = frozenset(self.sensor_messages)
 
     def _set_periods(self, sensor_s: float | None, truth_s: float | None, sensor_what: str, truth_what: str) -> None:
         """Give every sensor message ``sensor_s`` and every truth message ``truth_s`` (None: keep its own)."""
@@ -150,18 +155,22 @@ class PlantNode(NodeABC):
         self._sim_ns = now_ns - now_ns % self.grid_ns
 
     def _tick(self, now_ns: int) -> None:
-        target = now_ns - now_ns % self.grid_ns
+        grid = self.grid_ns
+        target = now_ns - now_ns % grid
+        if self._sim_ns >= target:
+            return
+        advance, demand, period, on = self.plant.advance, self.demand, self._grid_s, self.driver_state == DRIVER_ON
         while self._sim_ns < target:
-            self.sample = self.plant.advance(self.demand, self._grid_s, self.driver_on)
-            self._sim_ns += self.grid_ns
-            self._values = None
+            self.sample = advance(demand, period, on)
+            self._sim_ns += grid
+        self._values = None
 
     # -- transmission -----------------------------------------------------------------
     def quantities(self) -> dict[str, float]:
         """The sensor and truth quantities of the current sample (SI), sensor faults applied."""
         if self._values is None:
             s, truth = self.sample.sensors, self.sample.truth
-            x = s.x + (self.fault_value if self.fault == PlantFault.POSITION_OFFSET else 0.0)
+            x = s.x + (self.fault_value if self.fault == _OFFSET else 0.0)
             self._values = {"clutch_position": x, "chamber_pressure": s.p2, "supply_pressure": s.ps,
                             "valve_current": s.i, "true_position": truth.x, "true_velocity": truth.v,
                             "line_pressure": truth.p1, "true_chamber_pressure": truth.p2,
@@ -172,12 +181,14 @@ class PlantNode(NodeABC):
     def _compose(self, name: str, now_ns: int) -> dict[str, float] | None:
         if name == "PLANT_STATUS":
             return self._status()
-        if name in self.sensor_messages:
-            if self.fault == PlantFault.SENSOR_SILENCE:
+        fault = self.fault
+        if fault != _NO_FAULT and name in self._sensor_set:
+            if fault == _SILENCE:
                 return None
-            if self.fault == PlantFault.SENSOR_COUNTER_FREEZE:
+            if fault == _FREEZE:
                 self._freeze_counter(name)
-        return self.quantities()
+        values = self._values
+        return values if values is not None else self.quantities()
 
     def _freeze_e2e(self, frozen: bool) -> None:
         """SENSOR_COUNTER_FREEZE through the E2E senders' own freeze: their counter repeats, the CRC stays valid."""
@@ -204,7 +215,7 @@ class PlantNode(NodeABC):
                 "PlantTime": round(self._sim_ns * 1e-9, 3) % 16777.0}
 
     def _mangle(self, name: str, data):
-        if self.fault == PlantFault.SENSOR_CRC_CORRUPT and name in self.sensor_messages:
+        if self.fault == _CRC_CORRUPT and name in self._sensor_set:
             e2e = self.tx[name].e2e
             if e2e is not None:
                 data = bytearray(data)

@@ -46,6 +46,8 @@ DEFAULT_SENSOR_TIMEOUT_FACTOR = 10.0
 NEEDED_SENSORS = ("clutch_position", "chamber_pressure", "supply_pressure")
 #: the bench's own counts the project's ECU_STATUS carries (not quantities: the soft ECU fills them itself)
 _OWN_COUNTS = {"EcuFramesRejected": 15, "EcuValuesClipped": 7}
+#: the codes the per-sample path uses, as module constants (an enum's attribute costs a lookup)
+_NO_FAULT, _ON, _OFF, _YES, _NO = FaultCode.NONE, DriverEnable.ON, DriverEnable.OFF, NoYes.YES, NoYes.NO
 
 
 class EcuNode(NodeABC):
@@ -114,6 +116,12 @@ class EcuNode(NodeABC):
         self._next_sample_ns = 0
         #: status messages with the project's own count signals (ECU_STATUS): the node fills them
         self._counted = [name for name in self.status_messages if set(_OWN_COUNTS) <= set(self.tx[name].encoder.spec.constants)]
+        self._counted_set = frozenset(self._counted)
+        self._command_set, self._status_set = frozenset(self.command_messages), frozenset(self.status_messages)
+        self._sensor_set = frozenset(self.sensor_messages)
+        self._fresh_entries = [self.rx[name] for name in self.sensor_messages]
+        #: the sensors dict once it held every sensor the law needs (values are only ever added to it)
+        self._measured_in: dict | None = None
 
     def start(self, now_ns: int) -> None:
         super().start(now_ns)
@@ -124,31 +132,35 @@ class EcuNode(NodeABC):
             return
         while self._next_sample_ns <= now_ns:
             self._next_sample_ns += self.Ts_ns
-        for name in self.sensor_messages:
-            self.take_fresh(name)  # counts NONEWDATA for a protected message without a fresh frame
-        measured = all(q in self.sensors for q in NEEDED_SENSORS)
-        if not measured and self.sensor_fault == FaultCode.NONE:
-            return  # nothing measured yet: keep the rest current
+        for entry in self._fresh_entries:  # NodeABC.take_fresh, inline: counts NONEWDATA for a protected
+            if entry.fresh:               # message without a fresh frame
+                entry.fresh = False
+            elif entry.decoder is not None:
+                entry.decoder.no_new_data()
         s = self.sensors
+        if self._measured_in is not s:
+            if all(q in s for q in NEEDED_SENSORS):
+                self._measured_in = s
+            elif self.sensor_fault == _NO_FAULT:
+                return  # nothing measured yet: keep the rest current
         self.app.sample(now_ns * 1e-9, s.get("clutch_position", 0.0), s.get("chamber_pressure", 0.0),
                         s.get("supply_pressure", 0.0), self.sensor_fault)
 
     def _compose(self, name: str, now_ns: int) -> dict[str, float] | None:
         app = self.app
-        if name in self.command_messages:
-            return {"current_demand": app.i_out,
-                    "driver_enable": DriverEnable.ON if app.driver_enable else DriverEnable.OFF}
-        if name in self.status_messages:
+        if name in self._command_set:
+            return {"current_demand": app.i_out, "driver_enable": _ON if app.driver_enable else _OFF}
+        if name in self._status_set:
             return {"ecu_state": app.state, "fault_code": app.fault, "status_request_id": app.request_id,
                     "position_ref": app.reference_at(now_ns * 1e-9), "pressure_ref": app.p2_ref,
-                    "valve_saturated": NoYes.YES if app.saturated else NoYes.NO}
+                    "valve_saturated": _YES if app.saturated else _NO}
         return None
 
     def _own_signals(self, name: str) -> dict[str, float] | None:
-        if name not in self._counted:
+        if name not in self._counted_set:
             return None
-        counts = {"EcuFramesRejected": self.frames_rejected, "EcuValuesClipped": self.values_clipped}
-        return {signal: min(counts[signal], top) for signal, top in _OWN_COUNTS.items()}
+        return {"EcuFramesRejected": min(self.frames_rejected, _OWN_COUNTS["EcuFramesRejected"]),
+                "EcuValuesClipped": min(self.values_clipped, _OWN_COUNTS["EcuValuesClipped"])}
 
     def _check(self, name: str, values: dict[str, float]) -> str | None:
         if name in self.request_messages and values.get("shift_command") == UNMAPPED:
@@ -156,10 +168,10 @@ class EcuNode(NodeABC):
         return None
 
     def _on_message(self, name: str, values: dict[str, float], now_ns: int) -> None:
-        if name in self.sensor_messages:
+        if name in self._sensor_set:
             self.sensors.update(values)
             self._bad_frames_in_a_row[name] = 0
-            self.sensor_fault = FaultCode.NONE  # the app's FAULT state stays latched until CLEAR_FAULT
+            self.sensor_fault = _NO_FAULT  # the app's FAULT state stays latched until CLEAR_FAULT
         elif name in self.request_messages:
             command = values.get("shift_command", ShiftCommand.NONE)
             self.app.request(int(command), values.get("shift_time", 0.0), int(values.get("request_id", 0)))
