@@ -34,6 +34,9 @@ from hil_common.wire import WireModel
 
 log = logging.getLogger(__name__)
 
+#: lockstep: every this many ticks the log is flushed, node processes checked, progress shown (a
+#: flush is a system call: once per tick it cost more than the plant's model)
+FLUSH_TICKS = 50
 BENCH_PERIOD_S = 1e-3  #: the bench node's step period in realtime (its events are on a 1 ms grid)
 #: what ``--bus-timing`` puts on the timed wire: the ECU's traffic (what it sends and receives; the
 #: bench's own instrumentation, truth and plant status, as if on a channel of its own), or every frame
@@ -100,8 +103,8 @@ class LockstepDriver:
                 if options.pace:
                     run.stop_event.wait(max(0.0, wall0 + tick * sched.tick_ns * 1e-9 / options.pace - time.monotonic()))
                 sched.tick(tick)
-                recorder.flush()
-                if tick % 50 == 0:
+                if tick % FLUSH_TICKS == 0:  # as the realtime loop does, every 50 ms at real time
+                    recorder.flush()
                     host.check()
                     run.progress()
         finally:

@@ -119,8 +119,24 @@ class FrameEncoder(_Binding):
                        signals: dict | None = None) -> tuple[bytes, tuple[str, ...]]:
         """Like :meth:`encode`, but values outside a signal's range are clipped to it and named."""
         clipped: list[str] = []
-        data = self._encode(values, page, clipped, signals)
-        return data, tuple(clipped)
+        encode_into = self._encode_into
+        if encode_into is None or signals:
+            data = self._encode(values, page, clipped, signals)
+            return data, tuple(clipped)
+        # the periodic frames' path: one generated function, then the E2E stamp (what _encode does)
+        if self._alive is not None:
+            self.alive = (self.alive + 1) % self._alive[1]
+        buf = self._buf
+        try:
+            encode_into(buf, values, clipped, self.alive)
+        except KeyError as exc:
+            raise EncodeError(self._missing(values, exc.args[0])) from None
+        except TypeError:
+            raise EncodeError(self._not_a_number(values)) from None
+        if self.e2e is not None:
+            self.e2e.protect(buf)
+        self.sent += 1
+        return bytes(buf), (tuple(clipped) if clipped else ())
 
     def message(self, values: dict, page: int | None = None, timestamp: float = 0.0) -> can.Message:
         """The frame, ready for ``bus.send``."""

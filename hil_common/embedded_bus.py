@@ -261,6 +261,17 @@ class EmbeddedBus(can.BusABC):
         """Frames waiting in this handle's queue."""
         return len(self._queue)
 
+    def take_pending(self) -> list[SharedFrame]:
+        """Every frame waiting in this handle's queue that passes the filters, in order, without waiting
+        (what ``recv(0)`` would return one by one, in one call: the lockstep scheduler's delivery)."""
+        queue = self._queue
+        if not queue:
+            return []
+        frames = [queue.popleft() for _ in range(len(queue))]
+        if self._filters is not None:
+            frames = [msg for msg in frames if self._matches_filters(msg)]
+        return frames
+
     def shutdown(self) -> None:
         if self._is_shutdown:
             return

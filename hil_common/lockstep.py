@@ -36,6 +36,7 @@ import can
 
 from hil_common.clock import SYNC_MESSAGE, ack_message, ack_signals
 from hil_common.codec import Codec
+from hil_common.embedded_bus import EmbeddedBus
 from hil_common.errors import BenchError, NodeFailure, RunInterrupted, must_be
 from hil_common.node import NodeABC
 from hil_common.phases import Phase, PhaseSchedule
@@ -233,12 +234,17 @@ class LockstepScheduler:
         self.deliver()
 
     def deliver(self) -> None:
-        """Hand every hosted handle's queued frames to what takes them."""
+        """Hand every hosted handle's queued frames to what takes them (an embedded handle's all at once)."""
         now, stamped = self.now_ns, self._stamped
         for bus, take, name in self._receivers:
             try:
-                while (msg := bus.recv(0)) is not None:
-                    take(msg, int(round(msg.timestamp * 1e9)) if stamped else now)
+                if isinstance(bus, EmbeddedBus):
+                    while frames := bus.take_pending():  # a frame a taker sends in reply is taken too
+                        for msg in frames:
+                            take(msg, int(round(msg.timestamp * 1e9)) if stamped else now)
+                else:
+                    while (msg := bus.recv(0)) is not None:
+                        take(msg, int(round(msg.timestamp * 1e9)) if stamped else now)
             except BenchError:
                 raise
             except Exception as exc:
