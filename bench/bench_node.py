@@ -71,6 +71,7 @@ class BenchNode(NodeABC):
             if name in self.monitors:
                 self.monitors[name].period_ns = None if period is None else round(period * 1e9)
         self.scenario = scenario
+        self._mapped_rx = frozenset(name for name, entry in self.rx.items() if entry.mapped)
         self.request_message = self.mapping.binding("shift_command").message
         self.events = self._schedule(scenario)
         self.lock = threading.Lock()
@@ -117,7 +118,7 @@ class BenchNode(NodeABC):
         return None
 
     def _on_message(self, name: str, values: dict[str, float], now_ns: int) -> None:
-        if not self.rx[name].mapped:
+        if name not in self._mapped_rx:
             return  # the bench's own messages: counted by their monitors
         view = self.view
         with self.lock:

@@ -12,9 +12,12 @@ printed beside its floor, followed by where the time goes (cProfile's top entrie
   and send VALVE_COMMAND (and ECU_STATUS when due). Floors: plant median <= 25 us and p99 <=
   60 us at both periods; ECU median <= 25 us.
 * **Lockstep demo** (``clutch-bench run demo --no-dashboard``, warm): the tick loop's speed in
-  real-time multiples (floor 20x) measured in-process, the run's set-up and post-run work (logs,
-  metrics, report, plots) beside it, and the whole command's wall time in a subprocess (floor
-  1.5 s) with the interpreter's start-up and imports (``clutch-bench --version``) shown apart.
+  real-time multiples (floor 20x), judged on its CPU time (the loop never waits, so on a quiet
+  machine its wall time is its CPU time; on a loaded one wall time adds the other processes'),
+  its wall time beside it, its CPU per tick by part (each node, the recorder, the rest), the
+  run's set-up and post-run work (logs, metrics, report, plots), and the whole command's wall and
+  CPU time in a subprocess (floor 1.5 s wall) with the interpreter's start-up and imports
+  (``clutch-bench --version``) shown apart.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import cProfile
 import io
 import os
 import pstats
+import resource
 import statistics
 import subprocess
 import sys
@@ -129,7 +133,7 @@ def _drain(node, now: int) -> None:
 def node_cycles() -> bool:
     ok = True
     print(f"Node cycles, CPU per cycle (thread time), demo closed loop on the embedded bus, {SIMULATED_S:g} s "
-          "simulated per period")
+          f"simulated per period (load average {_load()})")
     print(f"  {'period':>7}  {'node':<6} {'median':>8} {'p99':>8} {'max':>8}   floor")
     for period in (1e-3, 2e-4):
         _warm(period)
@@ -220,17 +224,23 @@ def demo_in_process(profile: cProfile.Profile | None = None) -> dict:
 def demo() -> bool:
     demo_in_process()  # warm: numba's cache, the OS's file cache
     runs = [demo_in_process() for _ in range(3)]
-    best = min(runs, key=lambda r: r["wall_s"])
-    speed = best["duration"] / best["wall_s"]
+    best = min(runs, key=lambda r: r["cpu_s"])
+    speed, speed_wall = best["duration"] / best["cpu_s"], best["duration"] / best["wall_s"]
     ok = speed >= DEMO_SPEED_X and all(r["passed"] for r in runs)
     print(f"\nLockstep demo on the embedded bus ({best['duration']:g} s simulated, {best['ticks']} ticks), "
-          "in-process, best of 3 warm runs:")
-    print(f"  tick loop          {best['wall_s']:.3f} s wall, {best['cpu_s']:.3f} s CPU = {speed:.1f}x real time "
-          f"({best['wall_s'] / best['ticks'] * 1e6:.0f} us per tick)   floor >= {DEMO_SPEED_X:g}x: {_mark(speed >= DEMO_SPEED_X)}")
-    print(f"  set-up             {best['setup_s']:.3f} s (scenario checks, nodes built, buses opened)")
-    print(f"  post-run           {best['post_s']:.3f} s (logs closed, metrics, report, plots)")
+          f"in-process, best of 3 warm runs (load average {_load()}):")
+    print(f"  tick loop          {best['cpu_s']:.3f} s CPU = {speed:.1f}x real time "
+          f"({best['cpu_s'] / best['ticks'] * 1e6:.0f} us per tick)   floor >= {DEMO_SPEED_X:g}x: {_mark(speed >= DEMO_SPEED_X)}")
+    print(f"                     {best['wall_s']:.3f} s wall = {speed_wall:.1f}x (the loop never waits: wall is CPU "
+          "plus the time other processes had the core)")
+    print(f"  set-up             {best['setup_s']:.3f} s wall (scenario checks, nodes built, buses opened)")
+    print(f"  post-run           {best['post_s']:.3f} s wall (logs closed, metrics, report, plots)")
     if not all(r["passed"] for r in runs):
         print(f"  a run did not pass: {[r['status'] for r in runs]}")
+    shares = demo_shares()
+    print("  the tick loop's CPU per tick by taker (a run with a timer around each; the timers add ~0.3 us a call):")
+    for name, us in shares.items():
+        print(f"    {name:<42} {us:6.1f} us")
     profile = cProfile.Profile()
     demo_in_process(profile)
     print(f"\nWhere the tick loop's time goes (cProfile, top {PROFILE_LINES} by own time):")
@@ -238,32 +248,82 @@ def demo() -> bool:
     return ok
 
 
+def demo_shares() -> dict[str, float]:
+    """CPU per tick of each part of the lockstep demo's tick loop: the nodes' receive and step, the
+    recorder, and the rest (the scheduler, the bus's delivery, the timers)."""
+    from bench.bench_node import BenchNode
+    from bench.recorder import Recorder
+    from plant_emulator.node import PlantNode
+    from soft_ecu.node import EcuNode
+
+    clock, spent, saved = time.thread_time_ns, {}, []
+
+    def timed(cls, method: str, key: str) -> None:
+        inner = getattr(cls, method)
+        saved.append((cls, method, inner))
+
+        def wrapper(*args, **kwargs):
+            start = clock()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                spent[key] = spent.get(key, 0) + clock() - start
+        setattr(cls, method, wrapper)
+
+    for cls, name in ((PlantNode, "plant"), (EcuNode, "ECU"), (BenchNode, "bench node")):
+        timed(cls, "handle_frame", f"{name}: receive and check")
+        timed(cls, "step", f"{name}: step (its work, encode, send)")
+    timed(Recorder, "on_message_received", "recorder (bench/recorder.py)")
+    try:
+        run = demo_in_process()
+    finally:
+        for cls, method, inner in saved:
+            setattr(cls, method, inner)
+    ticks = run["ticks"]
+    out = {key: ns / ticks / 1e3 for key, ns in sorted(spent.items())}
+    out["the rest (scheduler, bus, timers)"] = run["cpu_s"] * 1e6 / ticks - sum(out.values())
+    out["total"] = run["cpu_s"] * 1e6 / ticks
+    return out
+
+
+def _load() -> str:
+    try:
+        return " ".join(f"{x:.1f}" for x in os.getloadavg())
+    except OSError:
+        return "unknown"
+
+
 def whole_command() -> bool:
     exe = Path(sys.executable).with_name("clutch-bench")
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "bench.cli"]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
 
-    def wall(args, cwd) -> float:
+    def run(args, cwd) -> tuple[float, float]:
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         start = time.perf_counter()
         subprocess.run(cmd + args, cwd=cwd, env=env, check=True, stdout=subprocess.DEVNULL)
-        return time.perf_counter() - start
+        wall = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
     with tempfile.TemporaryDirectory() as cwd:
-        wall(["run", "demo", "--no-dashboard"], cwd)  # warm
-        runs = [wall(["run", "demo", "--no-dashboard"], cwd) for _ in range(3)]
-        starts = [wall(["--version"], cwd) for _ in range(3)]
-    best = min(runs)
-    print(f"\nWhole command `clutch-bench run demo --no-dashboard`, warm, best of 3: {best:.2f} s wall "
-          f"(median {statistics.median(runs):.2f} s)   floor <= {DEMO_WALL_S:g} s: {_mark(best <= DEMO_WALL_S)}")
-    print(f"  of which interpreter start-up and the CLI's imports (`clutch-bench --version`): {min(starts):.2f} s")
-    return best <= DEMO_WALL_S
+        run(["run", "demo", "--no-dashboard"], cwd)  # warm
+        runs = [run(["run", "demo", "--no-dashboard"], cwd) for _ in range(3)]
+        starts = [run(["--version"], cwd) for _ in range(3)]
+    wall, cpu = min(r[0] for r in runs), min(r[1] for r in runs)
+    print(f"\nWhole command `clutch-bench run demo --no-dashboard`, warm, best of 3 (load average {_load()}): "
+          f"{wall:.2f} s wall, {cpu:.2f} s CPU   floor <= {DEMO_WALL_S:g} s: {_mark(wall <= DEMO_WALL_S)} "
+          f"(by CPU: {_mark(cpu <= DEMO_WALL_S)})")
+    print(f"  of which interpreter start-up and the CLI's imports (`clutch-bench --version`): "
+          f"{min(r[0] for r in starts):.2f} s wall, {min(r[1] for r in starts):.2f} s CPU")
+    return wall <= DEMO_WALL_S
 
 
 def main() -> None:
     results = {"node cycles": node_cycles()}
     node_profile()
     results["lockstep tick loop"] = demo()
-    results["whole command"] = whole_command()
+    results["whole command (wall)"] = whole_command()
     print("\nFloors: " + ", ".join(f"{k} {_mark(v)}" for k, v in results.items()))
 
 

@@ -94,6 +94,7 @@ class FrameEncoder(_Binding):
             self._encode_into = compile_encoder(self.name, message, bindings, self._template, alive)
         self.pages = spec.pages
         self._overlays: dict[tuple[str, ...], Callable] = {}  #: compiled overlays by the signals they write
+        self._own_encoders: dict[tuple[str, ...], Callable] = {}  #: generated encoders with a sender's own signals
         if spec.multiplexer is not None:
             self._page_signals = {page: {s.name for s in message.signals
                                          if s.multiplexer_ids is None or page in s.multiplexer_ids}
@@ -120,15 +121,17 @@ class FrameEncoder(_Binding):
         """Like :meth:`encode`, but values outside a signal's range are clipped to it and named."""
         clipped: list[str] = []
         encode_into = self._encode_into
-        if encode_into is None or signals:
+        if encode_into is None:
             data = self._encode(values, page, clipped, signals)
             return data, tuple(clipped)
+        if signals:
+            encode_into = self._with_own(signals)
         # the periodic frames' path: one generated function, then the E2E stamp (what _encode does)
         if self._alive is not None:
             self.alive = (self.alive + 1) % self._alive[1]
         buf = self._buf
         try:
-            encode_into(buf, values, clipped, self.alive)
+            encode_into(buf, values, clipped, self.alive, signals)
         except KeyError as exc:
             raise EncodeError(self._missing(values, exc.args[0])) from None
         except TypeError:
@@ -151,31 +154,48 @@ class FrameEncoder(_Binding):
             encode_into = self._page_encoders.get(page)
             if encode_into is None:
                 raise EncodeError(f'message "{self.name}" is multiplexed: give page, one of {list(self.pages)}')
+        own = signals if signals and encode_into is not None and encode_into is self._encode_into else None
+        if own:
+            encode_into = self._with_own(own)
         if encode_into is not None:
             try:
-                encode_into(self._buf, values, clipped, self.alive)
+                encode_into(self._buf, values, clipped, self.alive, own)
             except KeyError as exc:
                 raise EncodeError(self._missing(values, exc.args[0])) from None
             except TypeError:
                 raise EncodeError(self._not_a_number(values)) from None
         else:
             self._buf[:] = self._encode_cantools(values, page, clipped)
-        if signals:
+        if signals and not own:
             self._overlay(signals, clipped)
         if self.e2e is not None:
             self.e2e.protect(self._buf)
         self.sent += 1
         return bytes(self._buf)
 
+    def _with_own(self, signals: dict) -> Callable:
+        """The generated encoder that also packs ``signals`` (signals no quantity drives) in the same pass."""
+        names = tuple(signals)
+        encode_into = self._own_encoders.get(names)
+        if encode_into is None:
+            self._check_own(names)
+            alive = None if self._alive is None else self._alive[0]
+            encode_into = self._own_encoders[names] = compile_encoder(self.name, self._message, self.bindings,
+                                                                      self._template, alive, own=names)
+        return encode_into
+
+    def _check_own(self, names: tuple[str, ...]) -> None:
+        for name in names:
+            if name not in self.spec.constants:
+                raise EncodeError(f'message "{self.name}": signal "{name}" is not one of the signals no quantity '
+                                  f"drives ({sorted(self.spec.constants)})")
+
     def _overlay(self, signals: dict, clipped: list | None) -> None:
         """Write ``signals`` (constant signals of this message) over their constants in the buffer."""
         names = tuple(signals)
         overlay = self._overlays.get(names)
         if overlay is None:
-            for name in names:
-                if name not in self.spec.constants:
-                    raise EncodeError(f'message "{self.name}": signal "{name}" is not one of the signals no quantity '
-                                      f"drives ({sorted(self.spec.constants)})")
+            self._check_own(names)
             overlay = self._overlays[names] = compile_overlay(self.name, self._message, names)
         try:
             overlay(self._buf, signals, clipped)

@@ -38,8 +38,8 @@ def _constant_words(message: Message, constants: dict[str, float]) -> tuple[int,
 
 
 def compile_encoder(name: str, message: Message, bindings, constants: dict[str, float],
-                    alive: str | None) -> Callable:
-    """``encode_into(buf, quantities, clipped, alive_value)`` for one message.
+                    alive: str | None, own: tuple[str, ...] = ()) -> Callable:
+    """``encode_into(buf, quantities, clipped, alive_value, own_values=None)`` for one message.
 
     Args:
         name: the message's name (for errors).
@@ -47,13 +47,18 @@ def compile_encoder(name: str, message: Message, bindings, constants: dict[str, 
         bindings: its QuantityBindings.
         constants: signal -> value for every signal no quantity drives (E2E header included).
         alive: the signal of a plain alive counter, or None.
+        own: signals among ``constants`` whose physical value every frame gives (``own_values``, a
+            sender's own counts) instead of their constant.
     """
     fields = {s.name: field_layout(s, message.length) for s in message.signals}
-    const_le, const_be = _constant_words(message, constants)
+    const_le, const_be = _constant_words(message, {s: v for s, v in constants.items() if s not in own})
     namespace: dict = {"_from_bytes": int.from_bytes, "round": round, "int": int}
     driven = []
-    lines = ["def encode_into(buf, q, clipped, alive):", f"    le = {const_le}", f"    be = {const_be}"]
-    for i, b in enumerate(bindings):
+    lines = ["def encode_into(buf, q, clipped, alive, o=None):", f"    le = {const_le}", f"    be = {const_be}"]
+    for signal in own:
+        driven.append(fields[signal])
+        lines += pack_statements(fields[signal], len(driven) - 1, f"o[{signal!r}]")
+    for i, b in enumerate(bindings, start=len(driven)):
         f = fields[b.signal]
         driven.append(f)
         kind = b.quantity.kind

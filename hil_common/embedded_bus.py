@@ -102,6 +102,7 @@ def restamp(frame: SharedFrame, timestamp: float, is_rx: bool) -> SharedFrame:
 
 
 _new = object.__new__
+_NONE = ()  #: what take_pending returns when nothing waits (no list made)
 _SLOTS = tuple(name for name in can.Message.__slots__ if name != "__weakref__")
 
 
@@ -261,12 +262,12 @@ class EmbeddedBus(can.BusABC):
         """Frames waiting in this handle's queue."""
         return len(self._queue)
 
-    def take_pending(self) -> list[SharedFrame]:
+    def take_pending(self) -> list[SharedFrame] | tuple[()]:
         """Every frame waiting in this handle's queue that passes the filters, in order, without waiting
         (what ``recv(0)`` would return one by one, in one call: the lockstep scheduler's delivery)."""
         queue = self._queue
         if not queue:
-            return []
+            return _NONE
         frames = [queue.popleft() for _ in range(len(queue))]
         if self._filters is not None:
             frames = [msg for msg in frames if self._matches_filters(msg)]
