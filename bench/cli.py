@@ -28,8 +28,15 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from bench.commands import dbc_cmd, export_cmd, node_cmds, report_cmd, run_cmd, sweep_cmd
+#: the module (in ``bench.commands``) that defines each subcommand: a command line naming one
+#: imports that module only (the others cost start-up time a run does not need)
+COMMAND_MODULES = {"run": "run_cmd", "plant": "node_cmds", "ecu": "node_cmds", "report": "report_cmd",
+                   "export": "export_cmd", "dbc": "dbc_cmd", "sweep": "sweep_cmd"}
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every subcommand, or of ``command`` alone (one of :data:`COMMAND_MODULES`)."""
+    import importlib
 
     parser = _Parser(prog="clutch-bench", description="CAN-bus HIL bench for hydraulic clutch ECUs.",
                      epilog=EXIT_TABLE, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -37,9 +44,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for module in (run_cmd, node_cmds, report_cmd, export_cmd, dbc_cmd, sweep_cmd):
-        module.add_subparsers(sub)
+    names = [COMMAND_MODULES[command]] if command in COMMAND_MODULES else list(dict.fromkeys(COMMAND_MODULES.values()))
+    for name in names:
+        importlib.import_module(f"bench.commands.{name}").add_subparsers(sub)
     return parser
+
+
+def _command_of(argv: list[str]) -> str | None:
+    """The subcommand a command line names (the first word that is not an option), if any."""
+    return next((word for word in argv if not word.startswith("-")), None)
 
 
 def version_text() -> str:
@@ -57,7 +70,7 @@ def version_text() -> str:
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    return build_parser().parse_args(argv)
+    return build_parser(_command_of(argv)).parse_args(argv)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -139,6 +139,10 @@ class Tally(Counter):
         return self[key]
 
 
+def _total(counter: Counter) -> int:
+    return counter.total_count if type(counter) is Tally else sum(counter.values())
+
+
 @dataclass
 class RxStats:
     """Frames a node could not use, counted and reported instead of raised (by message name)."""
@@ -152,8 +156,8 @@ class RxStats:
     @property
     def rejected(self) -> int:
         """Every frame counted here."""
-        return sum(c.total_count if isinstance(c, Tally) else sum(c.values())
-                   for c in (self.unknown_ids, self.decode_errors, self.e2e_rejected, self.out_of_range, self.refused))
+        return (_total(self.unknown_ids) + _total(self.decode_errors) + _total(self.e2e_rejected)
+                + _total(self.out_of_range) + _total(self.refused))
 
     def as_dict(self) -> dict[str, dict[str, int]]:
         return {k: dict(v) for k, v in vars(self).items()}

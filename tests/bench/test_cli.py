@@ -23,6 +23,19 @@ def test_help_on_every_command(command, capsys):
     assert "usage: clutch-bench " + command in capsys.readouterr().out
 
 
+def test_each_command_is_parsed_by_its_own_module_alone():
+    import argparse
+
+    from bench.cli import COMMAND_MODULES, build_parser
+
+    def choices(parser):
+        return next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+
+    assert set(choices(build_parser())) == set(COMMAND_MODULES)  # every command has its module named
+    for command in COMMAND_MODULES:
+        assert command in choices(build_parser(command))
+
+
 def test_bus_options_are_python_can_spelling():
     args = parse_args(["run", "--interface", "socketcan", "--channel", "vcan0", "--bitrate", "500000", "--fd"])
     assert (args.interface, args.channel, args.bitrate, args.fd) == ("socketcan", "vcan0", 500000, True)
