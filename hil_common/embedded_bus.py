@@ -153,10 +153,18 @@ class EmbeddedChannel:
         with self.lock:
             self.frames_sent += 1
             frame = share(msg, self._time if self._time is not None else self._clock(), self.name, True)
-            if self.wire is not None and self.wire.times(frame):
-                self.wire.release(frame, sender)
-            else:
-                self._deliver(frame, sender)
+            wire = self.wire
+            if wire is not None and wire.times(frame):
+                wire.release(frame, sender)
+                return
+            for handle in self.handles:  # _deliver, inline: this runs for every frame sent
+                if handle is sender:
+                    if handle.receive_own_messages:
+                        handle._put(restamp(frame, frame.timestamp, False))
+                else:
+                    handle._queue.append(frame)
+                    if handle._waiting:
+                        handle._wake.set()
 
     def _deliver(self, frame: SharedFrame, sender: "EmbeddedBus") -> None:
         for handle in self.handles:

@@ -205,8 +205,10 @@ class LockstepScheduler:
             raise ValueError(must_be("schedule", "nodes that are hosted or driven by the master", sorted(unknown)))
         self._phases = [(phase, [self.hosted[n] for n in names if n in self.hosted], bool(remote & set(names)))
                         for phase, names in schedule.phases]
-        self._receivers = list(receivers) if receivers is not None else [
+        receivers = list(receivers) if receivers is not None else [
             (n.bus, node_taker(n), n.NAME) for n in self.hosted.values()]
+        #: (handle, taker, whose, an embedded handle: its queue is taken in one call)
+        self._receivers = [(bus, take, name, isinstance(bus, EmbeddedBus)) for bus, take, name in receivers]
         self.now_ns = 0
         self.started = False
 
@@ -236,9 +238,9 @@ class LockstepScheduler:
     def deliver(self) -> None:
         """Hand every hosted handle's queued frames to what takes them (an embedded handle's all at once)."""
         now, stamped = self.now_ns, self._stamped
-        for bus, take, name in self._receivers:
+        for bus, take, name, embedded in self._receivers:
             try:
-                if isinstance(bus, EmbeddedBus):
+                if embedded:
                     while frames := bus.take_pending():  # a frame a taker sends in reply is taken too
                         for msg in frames:
                             take(msg, int(round(msg.timestamp * 1e9)) if stamped else now)
