@@ -9,7 +9,8 @@ printed beside its floor, followed by where the time goes (cProfile's top entrie
   the plant does in one period: receive and check what arrived (the VALVE_COMMAND, E2E and all),
   advance the model over the period, encode, protect and send SENSOR_FRAME (and the truth frames
   when due). An ECU sample: receive and check the SENSOR_FRAME, the control law, encode, protect
-  and send VALVE_COMMAND (and ECU_STATUS when due). Floors: plant median <= 25 us and p99 <=
+  and send VALVE_COMMAND (and ECU_STATUS when due). The loop runs with the garbage collector
+  frozen and disabled, as the realtime driver runs its nodes (``no_gc_pauses``). Floors: plant median <= 25 us and p99 <=
   60 us at both periods; ECU median <= 25 us.
 * **Lockstep demo** (``clutch-bench run demo --no-dashboard``, warm): the tick loop's speed in
   real-time multiples (floor 20x), judged on its CPU time (the loop never waits, so on a quiet
@@ -44,6 +45,7 @@ from bench.node_host import build_ecu_node, build_plant_node  # noqa: E402
 from hil_common.bus import embedded_settings, open_bus  # noqa: E402
 from hil_common.codec import Codec  # noqa: E402
 from hil_common.embedded_bus import channel_of  # noqa: E402
+from hil_common.realtime_gc import no_gc_pauses  # noqa: E402
 
 PLANT_MEDIAN_US, PLANT_P99_US, ECU_MEDIAN_US = 25.0, 60.0, 25.0
 DEMO_SPEED_X, DEMO_WALL_S = 20.0, 1.5
@@ -83,11 +85,15 @@ class Loop:
         self.ticks = 0
 
     def run(self, simulated_s: float, profile: cProfile.Profile | None = None) -> None:
-        clock = time.thread_time_ns
-        nodes = (self.bench, self.plant, self.ecu)
-        for node in nodes:
+        for node in (self.bench, self.plant, self.ecu):
             node.start(0)
         n = int(round(simulated_s * 1e9 / self.tick_ns))
+        with no_gc_pauses():  # as the realtime driver runs its nodes: the collector out of the loop
+            self._ticks(n, profile)
+        self.ticks = n
+
+    def _ticks(self, n: int, profile: cProfile.Profile | None) -> None:
+        clock = time.thread_time_ns
         set_time = self.channel.set_time
         if profile is not None:
             profile.enable()
@@ -110,7 +116,6 @@ class Loop:
                 self.ecu_ns.append(t3 - t2)
         if profile is not None:
             profile.disable()
-        self.ticks = n
 
     def close(self) -> None:
         for node in (self.plant, self.ecu, self.bench):
