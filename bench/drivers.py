@@ -34,6 +34,9 @@ from hil_common.wire import WireModel
 
 log = logging.getLogger(__name__)
 
+#: lockstep: every this many ticks the log is flushed, node processes checked, progress shown (a
+#: flush is a system call: once per tick it cost more than the plant's model)
+FLUSH_TICKS = 50
 BENCH_PERIOD_S = 1e-3  #: the bench node's step period in realtime (its events are on a 1 ms grid)
 #: what ``--bus-timing`` puts on the timed wire: the ECU's traffic (what it sends and receives; the
 #: bench's own instrumentation, truth and plant status, as if on a channel of its own), or every frame
@@ -67,6 +70,8 @@ class LockstepDriver:
         self.wire: WireModel | None = None
         self.stop_sent = False
         self.scheduler: LockstepScheduler | None = None
+        #: the tick loop's cost: wall and CPU seconds (this thread) and ticks run (benchmarks read it)
+        self.loop_figures: dict = {"wall_s": 0.0, "cpu_s": 0.0, "ticks": 0}
 
     def execute(self) -> None:
         run = self.run
@@ -89,7 +94,8 @@ class LockstepDriver:
             self.wire = self._wire(channel)
         ticks = int(math.ceil(run.scenario.duration / run.tick_s - 1e-9)) + 1
         recorder.start_clock()
-        wall0 = time.monotonic()
+        wall0, cpu0 = time.monotonic(), time.thread_time()
+        tick = 0
         try:
             for tick in range(ticks):
                 if run.stop_event.is_set():
@@ -97,11 +103,13 @@ class LockstepDriver:
                 if options.pace:
                     run.stop_event.wait(max(0.0, wall0 + tick * sched.tick_ns * 1e-9 / options.pace - time.monotonic()))
                 sched.tick(tick)
-                recorder.flush()
-                if tick % 50 == 0:
+                if tick % FLUSH_TICKS == 0:  # as the realtime loop does, every 50 ms at real time
+                    recorder.flush()
                     host.check()
                     run.progress()
         finally:
+            self.loop_figures = {"wall_s": time.monotonic() - wall0, "cpu_s": time.thread_time() - cpu0,
+                                 "ticks": tick + 1}
             # the run's own outcome matters more than a failed goodbye
             self.stop_sent = run.bounded("the lockstep STOP", sched.stop) is None
         run.progress()

@@ -17,16 +17,16 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import can
 from cantools.database.can import Message, Signal
 
-from hil_common.binding_codegen import (UNMAPPED, compile_decoder, compile_encoder, compile_page_decoder,
-                                        compile_page_encoders, pages_supported)
+from hil_common.binding_codegen import (UNMAPPED, compile_decoder, compile_encoder, compile_overlay,
+                                        compile_page_decoder, compile_page_encoders, pages_supported)
 from hil_common.e2e_profiles import E2ECheckStatus, E2EReceiver, E2ESender
 from hil_common.errors import DecodeError, EncodeError
-from hil_common.fastcodec import field_layout, raw_bits, supports
+from hil_common.fastcodec import field_layout, supports
 
 __all__ = ["UNMAPPED", "FrameDecoder", "FrameEncoder", "Reception", "signal_bits"]
 
@@ -93,6 +93,8 @@ class FrameEncoder(_Binding):
         elif self._generated:
             self._encode_into = compile_encoder(self.name, message, bindings, self._template, alive)
         self.pages = spec.pages
+        self._overlays: dict[tuple[str, ...], Callable] = {}  #: compiled overlays by the signals they write
+        self._own_encoders: dict[tuple[str, ...], Callable] = {}  #: generated encoders with a sender's own signals
         if spec.multiplexer is not None:
             self._page_signals = {page: {s.name for s in message.signals
                                          if s.multiplexer_ids is None or page in s.multiplexer_ids}
@@ -118,8 +120,26 @@ class FrameEncoder(_Binding):
                        signals: dict | None = None) -> tuple[bytes, tuple[str, ...]]:
         """Like :meth:`encode`, but values outside a signal's range are clipped to it and named."""
         clipped: list[str] = []
-        data = self._encode(values, page, clipped, signals)
-        return data, tuple(clipped)
+        encode_into = self._encode_into
+        if encode_into is None:
+            data = self._encode(values, page, clipped, signals)
+            return data, tuple(clipped)
+        if signals:
+            encode_into = self._with_own(signals)
+        # the periodic frames' path: one generated function, then the E2E stamp (what _encode does)
+        if self._alive is not None:
+            self.alive = (self.alive + 1) % self._alive[1]
+        buf = self._buf
+        try:
+            encode_into(buf, values, clipped, self.alive, signals)
+        except KeyError as exc:
+            raise EncodeError(self._missing(values, exc.args[0])) from None
+        except TypeError:
+            raise EncodeError(self._not_a_number(values)) from None
+        if self.e2e is not None:
+            self.e2e.protect(buf)
+        self.sent += 1
+        return bytes(buf), (tuple(clipped) if clipped else ())
 
     def message(self, values: dict, page: int | None = None, timestamp: float = 0.0) -> can.Message:
         """The frame, ready for ``bus.send``."""
@@ -134,38 +154,53 @@ class FrameEncoder(_Binding):
             encode_into = self._page_encoders.get(page)
             if encode_into is None:
                 raise EncodeError(f'message "{self.name}" is multiplexed: give page, one of {list(self.pages)}')
+        own = signals if signals and encode_into is not None and encode_into is self._encode_into else None
+        if own:
+            encode_into = self._with_own(own)
         if encode_into is not None:
             try:
-                encode_into(self._buf, values, clipped, self.alive)
+                encode_into(self._buf, values, clipped, self.alive, own)
             except KeyError as exc:
                 raise EncodeError(self._missing(values, exc.args[0])) from None
             except TypeError:
                 raise EncodeError(self._not_a_number(values)) from None
         else:
             self._buf[:] = self._encode_cantools(values, page, clipped)
-        if signals:
+        if signals and not own:
             self._overlay(signals, clipped)
         if self.e2e is not None:
             self.e2e.protect(self._buf)
         self.sent += 1
         return bytes(self._buf)
 
-    def _overlay(self, signals: dict, clipped: list | None) -> None:
-        """Write ``signals`` (constant signals of this message) over their constants in the buffer."""
-        for name, value in signals.items():
+    def _with_own(self, signals: dict) -> Callable:
+        """The generated encoder that also packs ``signals`` (signals no quantity drives) in the same pass."""
+        names = tuple(signals)
+        encode_into = self._own_encoders.get(names)
+        if encode_into is None:
+            self._check_own(names)
+            alive = None if self._alive is None else self._alive[0]
+            encode_into = self._own_encoders[names] = compile_encoder(self.name, self._message, self.bindings,
+                                                                      self._template, alive, own=names)
+        return encode_into
+
+    def _check_own(self, names: tuple[str, ...]) -> None:
+        for name in names:
             if name not in self.spec.constants:
                 raise EncodeError(f'message "{self.name}": signal "{name}" is not one of the signals no quantity '
                                   f"drives ({sorted(self.spec.constants)})")
-            f = field_layout(self._signals[name], self.length)
-            if not f.minimum <= value <= f.maximum:
-                if clipped is None:
-                    raise EncodeError(f'signal "{name}" of message "{self.name}": value {value!r} is outside its '
-                                      f"range [{f.minimum:g}, {f.maximum:g}]")
-                value = min(max(value, f.minimum), f.maximum)
-                clipped.append(name)
-            order = "big" if f.big_endian else "little"
-            word = int.from_bytes(self._buf, order) & ~(((1 << f.length) - 1) << f.shift)
-            self._buf[:] = (word | raw_bits(f, value)).to_bytes(self.length, order)
+
+    def _overlay(self, signals: dict, clipped: list | None) -> None:
+        """Write ``signals`` (constant signals of this message) over their constants in the buffer."""
+        names = tuple(signals)
+        overlay = self._overlays.get(names)
+        if overlay is None:
+            self._check_own(names)
+            overlay = self._overlays[names] = compile_overlay(self.name, self._message, names)
+        try:
+            overlay(self._buf, signals, clipped)
+        except TypeError:
+            raise EncodeError(f'message "{self.name}": a signal value is not a number: {signals}') from None
 
     def _fill(self, signals: dict, values: dict, present: set | None) -> None:
         try:
@@ -235,6 +270,11 @@ class FrameDecoder(_Binding):
                                                 self.unknown_pages)
         else:
             self._decode = compile_decoder(self.name, message, bindings, self.unmapped) if self._generated else None
+        #: payload -> (quantities, None or why one is outside its range): the node's hot path
+        self._checked = None
+        if spec.multiplexer is None and self._generated:
+            self._checked = compile_decoder(self.name, message, bindings, self.unmapped, limits=self.limits,
+                                            problem=self.out_of_range)
 
     def check(self, data: bytes) -> E2ECheckStatus:
         """The frame's E2E status (OK for an unprotected message); counts are updated."""
@@ -267,6 +307,18 @@ class FrameDecoder(_Binding):
                 return (f'{self.name}.{b.signal} ({q}) must be within [{lo:g}, {hi:g}] '
                         f'{b.quantity.unit if b.quantity.kind == "real" else ""}'.rstrip() + f", got {value!r}")
         return None
+
+    def checked(self, data: bytes) -> tuple[dict, str | None]:
+        """The quantities a payload of the right length carries and :meth:`out_of_range`'s verdict on
+        them, in one pass (no E2E check; the caller checked the length).
+
+        Raises:
+            DecodeError: the payload cannot be decoded (cantools' path).
+        """
+        if self._checked is not None:
+            return self._checked(data)
+        values = self.values(data)
+        return values, self.out_of_range(values)
 
     def values(self, data: bytes) -> dict:
         """The quantities a payload carries, without an E2E check (for logs and offline reads)."""

@@ -50,6 +50,8 @@ PIPELINE_BY_CHOICE = {int(p): preset_name(p) for p in Pipeline}
 DRIVER_OFF_BY_COMMAND, DRIVER_ON, DRIVER_OFF_TIMEOUT = (DriverState.OFF_BY_COMMAND, DriverState.ON,
                                                         DriverState.OFF_TIMEOUT)
 FAULT_TYPES = tuple(PlantFault)
+#: the faults the per-cycle path tests for, as module constants (an enum's attribute costs a lookup)
+_FREEZE, _CRC_CORRUPT = PlantFault.SENSOR_COUNTER_FREEZE, PlantFault.SENSOR_CRC_CORRUPT
 CONFIG_NONE, CONFIG_APPLIED, CONFIG_REFUSED = ConfigState.NONE, ConfigState.APPLIED, ConfigState.REFUSED
 DEFAULT_COMMAND_TIMEOUT_FACTOR = 10.0
 
@@ -116,6 +118,7 @@ class PlantNode(NodeABC):
                                  for name in self.sensor_messages}
         self._invalid_now: list = []  #: writers of the frame being sent (NaN readings)
         self._invalid_on = False  #: a SENSOR_INVALID fault is active (only then a reading can be NaN)
+        self._sensor_set = frozenset(self.sensor_messages)
 
     def _set_periods(self, sensor_s: float | None, truth_s: float | None, sensor_what: str, truth_what: str) -> None:
         """Give every sensor message ``sensor_s`` and every truth message ``truth_s`` (None: keep its own)."""
@@ -162,11 +165,15 @@ class PlantNode(NodeABC):
         self._sim_ns = now_ns - now_ns % self.grid_ns
 
     def _tick(self, now_ns: int) -> None:
-        target = now_ns - now_ns % self.grid_ns
+        grid = self.grid_ns
+        target = now_ns - now_ns % grid
+        if self._sim_ns >= target:
+            return
+        advance, demand, period, on = self.plant.advance, self.demand, self._grid_s, self.driver_state == DRIVER_ON
         while self._sim_ns < target:
-            self.sample = self.plant.advance(self.demand, self._grid_s, self.driver_on)
-            self._sim_ns += self.grid_ns
-            self._values = None
+            self.sample = advance(demand, period, on)
+            self._sim_ns += grid
+        self._values = None
 
     # -- transmission -----------------------------------------------------------------
     def quantities(self) -> dict[str, float]:
@@ -183,13 +190,13 @@ class PlantNode(NodeABC):
     def _compose(self, name: str, now_ns: int) -> dict[str, float] | None:
         if name == "PLANT_STATUS":
             return self._status()
-        values = self.quantities()
-        if name in self.sensor_messages:
+        values = self._values if self._values is not None else self.quantities()
+        if name in self._sensor_set:
             missing = self.plant.frames_missing
             if missing and any(self.mapping.binding(CHANNEL_QUANTITY[c]).message == name for c in missing
                                if self.mapping.available(CHANNEL_QUANTITY[c])):
                 return None
-            if self.fault == PlantFault.SENSOR_COUNTER_FREEZE:
+            if self.fault == _FREEZE:
                 self._freeze_counter(name)
             invalid = self._invalid_on and [(q, w) for q, w in self._invalid_writers[name] if math.isnan(values[q])]
             if invalid:  # a NaN reading goes out as its signal's invalid raw (written in _mangle)
@@ -222,7 +229,7 @@ class PlantNode(NodeABC):
                 "PlantTime": round(self._sim_ns * 1e-9, 3) % 16777.0}
 
     def _mangle(self, name: str, data):
-        if self._invalid_now and name in self.sensor_messages:
+        if self._invalid_now and name in self._sensor_set:
             data = bytearray(data)
             for write in self._invalid_now:
                 write(data)
@@ -230,7 +237,7 @@ class PlantNode(NodeABC):
             e2e = self.tx[name].e2e
             if e2e is not None:
                 e2e.protect(data, e2e.counter)  # the same counter, the CRC over the invalid raw
-        if self.fault == PlantFault.SENSOR_CRC_CORRUPT and name in self.sensor_messages:
+        if self.fault == _CRC_CORRUPT and name in self._sensor_set:
             e2e = self.tx[name].e2e
             if e2e is not None:
                 data = bytearray(data)
