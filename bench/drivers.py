@@ -23,6 +23,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
+from hil_common.bus_faults import install as install_bus_faults
 from hil_common.clock import RealtimeRunner, node_receiver
 from hil_common.contract import ECU, PLANT, messages_received_by, messages_sent_by
 from hil_common.embedded_bus import channel_of
@@ -65,6 +66,7 @@ class LockstepDriver:
     def __init__(self, run, *, bus_timing: str | None = None):
         self.run, self.bus_timing = run, bus_timing
         self.wire: WireModel | None = None
+        self.faults = None  #: the bus faults' layer on the channel (hil_common.bus_faults), if any
         self.stop_sent = False
         self.scheduler: LockstepScheduler | None = None
 
@@ -87,6 +89,10 @@ class LockstepDriver:
             recorder.use_clock(lambda: sched.now_ns * 1e-9)
         if self.bus_timing:
             self.wire = self._wire(channel)
+        if run.scenario.bus_faults:
+            if channel is None or host.remote:
+                raise ConfigError("[[bus_fault]] steps need the embedded bus with every node hosted by the bench")
+            self.faults = install_bus_faults(channel, run.scenario.bus_faults, tick_s=run.tick_s)
         ticks = int(math.ceil(run.scenario.duration / run.tick_s - 1e-9)) + 1
         recorder.start_clock()
         wall0 = time.monotonic()

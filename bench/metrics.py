@@ -369,7 +369,7 @@ def catalogue_summary(mapping: Mapping) -> dict:
 
 def _run_verdicts(scenario: Scenario, messages: dict, shifts: list[dict], events: list[dict],
                   mapping: Mapping) -> list[dict]:
-    expected_faults = {f.expect_fault for f in scenario.faults if f.expect_fault}
+    expected_faults = {f.expect_fault for f in (*scenario.faults, *scenario.bus_faults) if f.expect_fault}
     timeouts = sum(m["timeouts"] for m in messages.values())
     e2e = sum(m.get("e2e", {}).get("errors", 0) for m in messages.values())
     verdicts = [

@@ -46,6 +46,7 @@ from bench.report import write_report
 from bench.runtime_report import runtime_verdicts
 from bench.scenario import Scenario
 from hil_common.bus import BusSettings, open_bus
+from hil_common.bus_faults import check_placement
 from hil_common.busload import DEFAULT_LOAD_LIMIT
 from hil_common.codec import Codec
 from hil_common.contract import BENCH, PLANT
@@ -158,6 +159,8 @@ class Orchestrator:
             if self.bus_timing not in BUS_TIMING_SCOPES:
                 raise ConfigError(must_be("--bus-timing", f"one of {list(BUS_TIMING_SCOPES)}", self.bus_timing))
             self._check_bus_timing()
+        check_placement(scenario.bus_faults, clock=self.clock, embedded=settings.is_embedded,
+                        all_hosted=not (self.processes or self.attached), bus_timing=self.bus_timing is not None)
         self.codec = Codec()
         self.bus_load = check_bus(scenario, settings, limit=options.bus_load_limit, force=options.force_bus_load,
                                   modelled=self.bus_timing is not None)
@@ -257,6 +260,8 @@ class Orchestrator:
                           "tick_s": self.tick_s, "nodes": nodes, "cleanup": self.cleanup_notes}
         if isinstance(self.driver, LockstepDriver) and self.driver.wire is not None:
             metrics["bus_timing"] = self.driver.timing_summary()
+        if isinstance(self.driver, LockstepDriver) and self.driver.faults is not None:
+            metrics["bus_faults"] = self.driver.faults.summary()
         metrics["verdicts"] += runtime_verdicts(self.scenario.thresholds, metrics["run"]["realtime"], self.clock)
         metrics["passed"] = all(v["passed"] for v in metrics["verdicts"]) and metrics["passed"]
         if status != "completed":

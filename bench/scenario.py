@@ -41,6 +41,15 @@ built-in scenario instead)::
     value = 0.0
     duration = 0.1                     # s; then the fault is cleared
     expect_fault = "SENSOR_TIMEOUT"    # optional: the ECU fault code the run must show
+    [[bus_fault]]                      # optional fault of the transport (hil_common.bus_faults)
+    at = 1.0                           # s
+    kind = "drop"                      # drop, drop_burst, delay, bad_crc, counter_freeze, counter_jump,
+                                       # wrong_length, reorder, silent, babble
+    message = "SENSOR_FRAME"           # a message of the ECU's catalogue (silent: node = "PLANT" or "ECU")
+    magnitude = 0.5                    # per kind: probability, frames, s, bytes, counts, share of the wire
+    duration = 0.1                     # s; absent: to the end of the run
+    seed = 1                           # drop, bad_crc: the generator's seed
+    expect_fault = "SENSOR_TIMEOUT"    # optional, as for [[fault]]
 
 Validation is complete before a run opens or writes anything: every value's type (a boolean is
 never a number), range and unit; every table; the catalogue and its mapping (every problem one
@@ -65,6 +74,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from hil_common.bus_faults import BusFaultSpec, parse_bus_faults
 from hil_common.contract import cycle_time_s, load_database
 from hil_common.enums import FaultCode, PlantFault
 from hil_common.errors import ConfigError, must_be
@@ -146,12 +156,14 @@ class Scenario:
     raw: dict[str, Any] = field(default_factory=dict, compare=False)
     #: the ECU's catalogue through its mapping (the [catalogue] table; the project's own by default)
     mapping: Mapping = field(default_factory=project_mapping, compare=False, repr=False)
+    #: faults of the transport ([[bus_fault]], hil_common.bus_faults)
+    bus_faults: tuple[BusFaultSpec, ...] = field(default=())
 
     @property
     def duration(self) -> float:
         """Total run time: the last shift settled plus its dwell (and any fault's end)."""
         end = max((s.t_done + s.dwell for s in self.shifts), default=self.lead_in)
-        for f in self.faults:
+        for f in (*self.faults, *self.bus_faults):
             end = max(end, f.at + (f.duration or 0.0) + 0.1)
         return end
 
@@ -320,7 +332,7 @@ def from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario:
         raise ConfigError(must_be("scenario", "a table", data))
     data = merge(DEFAULTS, data)
     _only(data, ("name", "description", "clock", "lead_in", "catalogue", "plant", "ecu", "thresholds", "shift",
-                 "fault"), "")
+                 "fault", "bus_fault"), "")
     name = data["name"]
     if not isinstance(name, str) or not NAME_PATTERN.fullmatch(name):
         raise ConfigError(must_be("name", "1..64 letters, digits, '.', '_' or '-' (it names the run folder)", name))
@@ -336,8 +348,9 @@ def from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario:
     shifts = _shifts(data.get("shift"), thresholds, lead_in)
     config = PlantConfig.from_preset(plant["pipeline"], **{k: v for k, v in plant.items() if k in _PLANT_FIELDS})
     faults = tuple(_fault(f, k, config) for k, f in enumerate(_list(data, "fault")))
+    bus_faults = parse_bus_faults(data.get("bus_fault"), mapping, ECU_FAULT_CODES)
     return Scenario(name, data["description"], clock, lead_in, plant, ecu, thresholds, shifts, faults, source, data,
-                    mapping)
+                    mapping, bus_faults)
 
 
 # -- tables ------------------------------------------------------------------------------

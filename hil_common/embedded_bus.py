@@ -103,6 +103,7 @@ class EmbeddedChannel:
         self._clock: Callable[[], float] = time.time
         self._time: float | None = None
         self.wire = None  #: a hil_common.wire.WireModel, or None: delivery at send
+        self.faults = None  #: a hil_common.bus_faults.BusFaultLayer, or None: a healthy transport
         self.frames_sent = 0
 
     # -- time ----------------------------------------------------------------------------
@@ -124,8 +125,16 @@ class EmbeddedChannel:
         with self.lock:
             self.wire = wire
 
+    def use_faults(self, faults) -> None:
+        """Pass every sent frame through ``faults`` (a :class:`hil_common.bus_faults.BusFaultLayer`), or None."""
+        with self.lock:
+            self.faults = faults
+
     def advance_to(self, seconds: float) -> int:
         """Deliver every frame whose wire time ended by ``seconds``; returns how many were delivered."""
+        if self.faults is not None:  # delayed frames that are due, a babbler's frames
+            with self.lock:
+                self.faults.advance(seconds)
         wire = self.wire
         if wire is None:
             return 0
@@ -140,10 +149,19 @@ class EmbeddedChannel:
         with self.lock:
             self.frames_sent += 1
             frame = share(msg, self._time if self._time is not None else self._clock(), self.name, True)
-            if self.wire is not None and self.wire.times(frame):
+            if self.faults is not None:
+                self.faults.on_send(frame, sender)
+            elif self.wire is not None and self.wire.times(frame):
                 self.wire.release(frame, sender)
             else:
                 self._deliver(frame, sender)
+
+    def forward(self, frame: SharedFrame, sender: "EmbeddedBus") -> None:
+        """What a fault layer lets through: onto the wire model, or delivered (under the lock)."""
+        if self.wire is not None and self.wire.times(frame):
+            self.wire.release(frame, sender)
+        else:
+            self._deliver(frame, sender)
 
     def _deliver(self, frame: SharedFrame, sender: "EmbeddedBus") -> None:
         for handle in self.handles:
