@@ -2,7 +2,7 @@
 
 Subcommands: ``run`` a scenario, run only the ``plant`` emulator or only the soft ``ecu`` on a
 bus, rebuild the ``report`` of a finished run, list the ``dbc`` with its bus load, ``sweep`` a
-design space.
+design space, run the ``faults`` matrix.
 
 Errors are one line naming the bad input and what was expected, with the exit statuses of
 :data:`bench.commands.common.EXIT_TABLE` (also in ``--help``); ``--debug`` shows tracebacks.
@@ -29,7 +29,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from bench.commands import dbc_cmd, export_cmd, node_cmds, report_cmd, run_cmd, sweep_cmd
+    from bench.commands import dbc_cmd, export_cmd, faults_cmd, node_cmds, report_cmd, run_cmd, sweep_cmd
 
     parser = _Parser(prog="clutch-bench", description="CAN-bus HIL bench for hydraulic clutch ECUs.",
                      epilog=EXIT_TABLE, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -37,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for module in (run_cmd, node_cmds, report_cmd, export_cmd, dbc_cmd, sweep_cmd):
+    for module in (run_cmd, node_cmds, report_cmd, export_cmd, dbc_cmd, sweep_cmd, faults_cmd):
         module.add_subparsers(sub)
     return parser
 

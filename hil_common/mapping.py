@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import functools
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
@@ -28,7 +28,7 @@ from hil_common.binding import FrameDecoder, FrameEncoder, signal_bits
 from hil_common.catalogue import Catalogue, CatalogueFile, combine, frame_problems, load_catalogue, project_catalogue
 from hil_common.errors import ConfigError
 from hil_common.mapping_resolve import Resolver
-from hil_common.mapping_spec import OTHER, Conversion, MessageSpec, QuantityBinding
+from hil_common.mapping_spec import OTHER, Conversion, MessageSpec, QuantityBinding, parse_fault_codes
 from hil_common.quantities import GROUPS, QUANTITIES, RECEIVERS_OF_GROUP, TRUTH
 
 PLANT_STEP_S = 10e-6  #: the plant emulator's integration step (plant_emulator PlantConfig.h, docs/model.md 5.2)
@@ -98,6 +98,8 @@ class Mapping:
     messages: dict[str, MessageSpec]
     bindings: dict[str, QuantityBinding]
     absent: frozenset[str]
+    #: bench fault name -> the ECU's fault code value (the mapping's [fault_codes]; clutch-bench faults --real-ecu)
+    fault_codes: dict = field(default_factory=dict)
 
     def available(self, quantity: str) -> bool:
         """True when ``quantity`` is bound; False when it is absent from the ECU's catalogue."""
@@ -189,9 +191,11 @@ def load_mapping(path: str | Path | None = None, catalogue: str | Path | None = 
         more_messages, more_bindings, _ = truth.run()
         messages.update(more_messages)
         bindings.update(more_bindings)
+    fault_codes, code_problems = parse_fault_codes(data.get("fault_codes"), path)
+    problems += code_problems
     if problems:
         raise MappingError(problems)
-    return Mapping(path, joined, messages, bindings, frozenset(absent))
+    return Mapping(path, joined, messages, bindings, frozenset(absent), fault_codes)
 
 
 def _ecu_catalogue(path: Path, data: dict, catalogue: str | Path | None) -> CatalogueFile:

@@ -20,7 +20,7 @@ from hil_common.mapping_spec import OTHER, Conversion, MessageSpec, QuantityBind
 from hil_common.quantities import (COMMANDS, GROUPS, QUANTITIES, SENDER_OF_GROUP, SENSORS, STATUS, TRUTH, UNITS,
                                    carrying_problems, quantities_of)
 
-TOP_KEYS = {"format", "catalogue", "description", "absent", "messages", *GROUPS}
+TOP_KEYS = {"format", "catalogue", "description", "absent", "messages", "fault_codes", *GROUPS}
 ENTRY_KEYS = {"message", "signal", "unit", "scale", "sign", "offset", "values"}
 MESSAGE_KEYS = {"period", "e2e", "constants", "bitrate_switch", "alive_counter"}
 #: groups whose enumerated values the bench or the plant decode: every ECU value needs a bench name

@@ -98,3 +98,25 @@ class MessageSpec:
                     "source": self.e2e.source},
                 "constants": self.constants, "e2e_signals": list(self.e2e_signals), "multiplexer": self.multiplexer,
                 "pages": list(self.pages), "alive_counter": list(self.alive_counter) if self.alive_counter else None}
+
+
+def parse_fault_codes(table, path) -> tuple[dict[str, int], list[str]]:
+    """A mapping's ``[fault_codes]``: bench fault name -> the value the ECU's fault code signal takes
+    for it (``clutch-bench faults --real-ecu``); the problems found, one line each.
+
+    The names are the bench's (fault case names, PLANT_FAULT types); the command that uses the table
+    checks them against its cases. Values are whole numbers >= 0 (the signal's raw value).
+    """
+    if table is None:
+        return {}, []
+    if not isinstance(table, dict):
+        return {}, [f"{path}: [fault_codes]: expected a table of fault name = ECU code value, got {table!r}"]
+    out, problems = {}, []
+    for name, value in table.items():
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            problems.append(f"{path}: [fault_codes] {name}: expected the ECU's code value, a whole number >= 0, "
+                            f"got {value!r}")
+        else:
+            out[str(name)] = value
+    return out, problems
+

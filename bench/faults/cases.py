@@ -116,6 +116,8 @@ def _bus(name: str, description: str, table: dict, expect: str | None, unobserva
 def bus_cases() -> list[FaultCase]:
     """The transport's faults (hil_common.bus_faults) and what the soft ECU must make of them."""
     s, c = "SENSOR_FRAME", "VALVE_COMMAND"
+    max_delta = ("E2E profile 1 with the catalogue's max delta counter of 14 accepts every counter step of 1..14 "
+                 "(OKSOMELOST): the frames' data is fresh and their CRC good")
     no_timestamps = ("the frames carry no send time: a constant latency of a few sensor periods is invisible to "
                      "the receiver (its E2E counter and CRC are intact)")
     return [
@@ -135,12 +137,12 @@ def bus_cases() -> list[FaultCase]:
              {"kind": "bad_crc", "message": s}, "SENSOR_E2E"),
         _bus("sensor_frame.counter_freeze", "SENSOR_FRAME's alive counter frozen (CRC valid)",
              {"kind": "counter_freeze", "message": s}, "SENSOR_E2E"),
-        _bus("sensor_frame.counter_jump", "SENSOR_FRAME's alive counter jumping 15 - 1 = 14 counts per frame, "
-             "the wrong way round (CRC valid)", {"kind": "counter_jump", "message": s, "magnitude": 13}, "SENSOR_E2E"),
+        _bus("sensor_frame.counter_jump", "SENSOR_FRAME's alive counter advancing 4 counts per frame (CRC valid)",
+             {"kind": "counter_jump", "message": s, "magnitude": 3}, None, max_delta),
         _bus("sensor_frame.wrong_length", "SENSOR_FRAME frames 6 bytes long instead of 8",
              {"kind": "wrong_length", "message": s, "magnitude": 6}, "SENSOR_TIMEOUT"),
         _bus("sensor_frame.reorder", "SENSOR_FRAME frames delivered in swapped pairs",
-             {"kind": "reorder", "message": s}, "SENSOR_E2E"),
+             {"kind": "reorder", "message": s}, None, max_delta),
         _bus("plant.silent", "the plant falls silent on the ECU's bus",
              {"kind": "silent", "node": "PLANT"}, "SENSOR_TIMEOUT"),
         _bus("valve_command.drop_all", "every VALVE_COMMAND frame lost",

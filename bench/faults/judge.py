@@ -1,0 +1,267 @@
+"""The verdicts of one fault case, from the frames its run recorded (what a bench on a real ECU sees).
+
+Per case (:func:`judge`):
+
+* **detection**: the first fault code other than NONE in the ECU's status at or after the
+  injection; a code before it is a false detection. Time to detection against the deadline.
+* **code**: the reported code against the expected one (the bench's name; with ``--real-ecu`` the
+  ECU's own value from the mapping's ``[fault_codes]``).
+* **reaction** (:data:`REACTIONS`): ``close``: from detection plus :data:`REACTION_S` on, the valve
+  driver is off (PLANT_STATUS.DriverState not ON) and the clutch does not open further
+  (x at most :data:`OPENING_TOLERANCE_M` above its value at detection), and it is closed
+  (x <= :data:`CLOSED_M`) by the end of the run.
+* **limits**: the plant's truth inside its physical limits (:func:`limits`): travel within
+  0..x_max, line and chamber pressure between a vacuum (:data:`VACUUM_PA`, gauge) and
+  :data:`PRESSURE_FACTOR` x ps.
+* **nodes**: the run completed (no node crashed, died or fell silent for the bench).
+* **degradation**: the rms and largest distance of the clutch's true position from the healthy
+  run's while the fault was active (a figure, not a verdict).
+
+A fault the ECU cannot observe (``expect`` None) is *not observable* when no code appears and the
+plant stays within its limits; a code appearing anyway fails (the design table is then wrong).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bench.faults.cases import FaultCase
+from bench.metrics import decode_frames
+
+REACTIONS = ("close",)
+REACTION_S = 0.05  #: s after detection by which the reaction must be in place
+OPENING_TOLERANCE_M = 0.2e-3  #: how much the clutch may still open after the reaction is due [m]
+CLOSED_M = 0.5e-3  #: the clutch is closed below this [m]
+PRESSURE_FACTOR = 1.2  #: line and chamber pressure may exceed the supply this much (wave reflections)
+VACUUM_PA = -101325.0  #: a gauge pressure cannot fall below minus one atmosphere (absolute zero)
+TRAVEL_TOLERANCE_M = 0.1e-3
+PASS, FAIL, NOT_OBSERVABLE, ERROR = "pass", "fail", "not observable", "error"
+
+
+@dataclass
+class Expectation:
+    """What the ECU must do for one case."""
+
+    code: str | None  #: the bench's FaultCode name; None: not observable
+    deadline_s: float | None  #: time to detection allowed [s]
+    reaction: str | None = "close"  #: one of REACTIONS, or None (not judged)
+    code_value: int | None = None  #: --real-ecu: the ECU's own value of the code (mapping [fault_codes])
+    source: str = ""  #: where the code and deadline come from
+
+
+@dataclass
+class Trace:
+    """The plant's truth of a run at the truth instants (for the degradation against the healthy run)."""
+
+    t: np.ndarray
+    x: np.ndarray
+
+
+@dataclass
+class CaseResult:
+    """One row of the matrix."""
+
+    case: FaultCase
+    verdict: str
+    expected: str | None
+    detected: str | None
+    t_detect_s: float | None
+    deadline_s: float | None
+    reaction: str
+    limits: str
+    degradation_rms_mm: float | None
+    degradation_max_mm: float | None
+    status: str  #: the run's: completed, failed, error
+    run_dir: str
+    reasons: list[str] = field(default_factory=list)
+    source: str = ""
+
+    def row(self) -> dict:
+        c = self.case
+        return {"fault": c.name, "group": c.group, "description": c.description, "at_s": c.at,
+                "duration_s": c.duration, "expected": self.expected or "", "detected": self.detected or "",
+                "t_detect_ms": _ms(self.t_detect_s), "deadline_ms": _ms(self.deadline_s), "reaction": self.reaction,
+                "limits": self.limits, "degradation_rms_mm": _fmt(self.degradation_rms_mm),
+                "degradation_max_mm": _fmt(self.degradation_max_mm), "run_status": self.status,
+                "verdict": self.verdict, "reasons": "; ".join(self.reasons), "expectation_source": self.source,
+                "run_dir": self.run_dir}
+
+
+def _ms(seconds: float | None) -> str:
+    return "" if seconds is None else f"{seconds * 1e3:.1f}"
+
+
+def _fmt(value: float | None) -> str:
+    return "" if value is None or not math.isfinite(value) else f"{value:.3f}"
+
+
+def judge(case: FaultCase, expect: Expectation, frames, scenario, status: str, error: str | None, run_dir: str,
+          baseline: Trace | None, raw_codes: bool = False) -> CaseResult:
+    """The verdicts of ``case`` (see the module docstring)."""
+    decoded = decode_frames(frames, mapping=scenario.mapping)
+    reasons: list[str] = []
+    codes = fault_codes(decoded, frames, scenario.mapping, raw_codes)
+    before, detected, t_detect = _detection(codes, case.at if case.injected else -math.inf, case.injected)
+    if before:
+        reasons.append(f"a fault code before the injection: {before}")
+    truth = trace(decoded)
+    limit_text, limit_ok = limits(decoded, scenario)
+    if not limit_ok:
+        reasons.append(f"plant outside its limits: {limit_text}")
+    if status != "completed":
+        reasons.append(f"the run ended {status}: {error}")
+    reaction_text, reaction_ok = "-", True
+    expected_label = expect.code if expect.code_value is None else f"{expect.code} ({expect.code_value})"
+    detected_label = detected
+    if expect.code is not None:
+        if detected is None:
+            reasons.append("not detected")
+        else:
+            want = expect.code_value if raw_codes else expect.code
+            if str(detected) != str(want):
+                reasons.append(f"code {detected}, expected {want}")
+            if expect.deadline_s is None:
+                reasons.append("no detection deadline stated for the expected code")
+            elif t_detect > expect.deadline_s + 1e-9:
+                reasons.append(f"detected after {t_detect * 1e3:.1f} ms, deadline {expect.deadline_s * 1e3:.1f} ms")
+            if expect.reaction is not None:
+                reaction_text, reaction_ok = reaction(decoded, truth, case.at + t_detect, expect.reaction)
+                if not reaction_ok:
+                    reasons.append(f"reaction: {reaction_text}")
+    elif detected is not None:
+        reasons.append(f"code {detected} although the case is declared not observable by the ECU")
+    rms, worst = degradation(truth, baseline, case)
+    if status == "error":
+        verdict = ERROR
+    elif reasons:
+        verdict = FAIL
+    elif expect.code is None and case.injected:
+        verdict = NOT_OBSERVABLE
+    else:
+        verdict = PASS
+    return CaseResult(case, verdict, expected_label if case.injected else "NONE", detected_label, t_detect,
+                      expect.deadline_s, reaction_text, limit_text, rms, worst, status, run_dir, reasons, expect.source)
+
+
+def fault_codes(decoded, frames, mapping, raw: bool) -> tuple[np.ndarray, list]:
+    """(t, code) of every status frame: the bench's names, or the ECU's raw values (``raw``)."""
+    if not mapping.available("fault_code"):
+        return np.zeros(0), []
+    if not raw:
+        from hil_common.enums import FaultCode, names
+
+        got = decoded.quantity("fault_code")
+        if got is None:
+            return np.zeros(0), []
+        table = names(FaultCode)
+        return got[0], [table.get(int(v), str(int(v))) for v in got[1]]
+    binding = mapping.binding("fault_code")
+    message = mapping.catalogue.message(binding.message)
+    key = (message.frame_id, bool(message.is_extended_frame))
+    t, values = [], []
+    for f in frames:
+        if (f.arbitration_id, bool(getattr(f, "is_extended", False))) != key or len(f.data) != message.length:
+            continue
+        try:
+            decoded_raw = message.decode(f.data, decode_choices=False, scaling=False)
+        except Exception:  # a page without the signal, a malformed frame: not a reading of the code
+            continue
+        if binding.signal in decoded_raw:
+            t.append(f.t)
+            values.append(int(decoded_raw[binding.signal]))
+    return np.asarray(t), values
+
+
+def _detection(codes, at: float, injected: bool) -> tuple[str | None, str | int | None, float | None]:
+    """(a code seen before ``at``, the first code at or after it, its delay from ``at``)."""
+    t, values = codes
+    none = {"NONE", 0, "0"}
+    before = None
+    for tk, v in zip(t, values):
+        if v in none:
+            continue
+        if tk < at - 1e-9:
+            before = before or f"{v} at {tk:.3f} s"
+            continue
+        if injected:
+            return before, v, float(tk - at)
+        return before, None, None
+    return before, None, None
+
+
+def trace(decoded) -> Trace:
+    got = decoded.quantity("true_position")
+    if got is None:
+        return Trace(np.zeros(0), np.zeros(0))
+    return Trace(got[0], got[1])
+
+
+def limits(decoded, scenario) -> tuple[str, bool]:
+    """The plant's extreme travel and pressures, and whether they are within its physical limits."""
+    config = scenario.plant_config()
+    ps_max = config.ps
+    for f in scenario.faults:  # a supply step may raise the supply
+        if f.type in ("SUPPLY_STEP", "SUPPLY_PRESSURE"):
+            ps_max = max(ps_max, f.value)
+    parts, ok = [], True
+    x = decoded.quantity("true_position")
+    if x is not None:
+        lo, hi = float(np.min(x[1])), float(np.max(x[1]))
+        inside = -TRAVEL_TOLERANCE_M <= lo and hi <= config.x_max + TRAVEL_TOLERANCE_M
+        ok &= inside
+        parts.append(f"x {lo * 1e3:.2f}..{hi * 1e3:.2f} mm")
+    for quantity, label in (("line_pressure", "p1"), ("true_chamber_pressure", "p2")):
+        p = decoded.quantity(quantity)
+        if p is None:
+            continue
+        lo, hi = float(np.min(p[1])), float(np.max(p[1]))
+        inside = lo >= VACUUM_PA and hi <= PRESSURE_FACTOR * ps_max
+        ok &= inside
+        parts.append(f"{label} {lo / 1e6:.2f}..{hi / 1e6:.2f} MPa")
+    if not parts:
+        return "no truth recorded", False
+    return ", ".join(parts), ok
+
+
+def reaction(decoded, truth: Trace, t_detect: float, kind: str) -> tuple[str, bool]:
+    """The reaction after detection at ``t_detect`` (absolute time), and whether it is the one expected."""
+    if kind not in REACTIONS:
+        return f"unknown reaction {kind!r}", False
+    status = decoded.get("PLANT_STATUS")
+    due = t_detect + REACTION_S
+    problems = []
+    driver = "driver ?"
+    if status is not None and "DriverState" in status.values:
+        from hil_common.enums import DriverState
+
+        after = status.values["DriverState"][status.t >= due]
+        on = int(np.sum(after == DriverState.ON))
+        driver = "driver off" if after.size and not on else f"driver on in {on} of {after.size} status frames"
+        if on or not after.size:
+            problems.append(driver)
+    if truth.t.size == 0:
+        return "no truth recorded", False
+    x_at = float(np.interp(t_detect, truth.t, truth.x))
+    later = truth.x[truth.t >= due]
+    rise = float(np.max(later) - x_at) if later.size else 0.0
+    x_end = float(truth.x[-1])
+    text = f"{driver}, x {x_at * 1e3:.2f} -> {x_end * 1e3:.2f} mm"
+    if rise > OPENING_TOLERANCE_M:
+        problems.append(f"the clutch opened {rise * 1e3:.2f} mm more after the reaction was due")
+    if x_end > CLOSED_M:
+        problems.append(f"not closed at the end (x = {x_end * 1e3:.2f} mm)")
+    return ("; ".join([text] + problems) if problems else f"closing: {text}"), not problems
+
+
+def degradation(truth: Trace, baseline: Trace | None, case: FaultCase) -> tuple[float | None, float | None]:
+    """rms and largest |x - x_healthy| [mm] while the fault was active."""
+    if baseline is None or not case.injected or truth.t.size == 0 or baseline.t.size == 0:
+        return None, None
+    window = (truth.t >= case.at) & (truth.t <= case.at + case.duration)
+    if not window.any():
+        return None, None
+    diff = truth.x[window] - np.interp(truth.t[window], baseline.t, baseline.x)
+    return float(np.sqrt(np.mean(diff ** 2)) * 1e3), float(np.max(np.abs(diff)) * 1e3)
