@@ -39,7 +39,7 @@ LEAD_IN = 0.05  #: s
 AT = 0.15  #: s, default injection: during the opening (request at LEAD_IN, opening over 0.45 T)
 DURATION = 0.2  #: s, default duration
 DWELL = 0.25  #: s after the shift
-BITRATE = 500_000  #: bit/s of the wire model for the cases that need it
+BITRATE = 1_000_000  #: bit/s of the wire model for the cases that need it (the run's traffic loads it ~60 %)
 NAME = re.compile(r"[a-z0-9][a-z0-9._-]{0,63}")
 HEALTHY = "healthy"  #: the case without a fault: the baseline of every other case
 
@@ -153,33 +153,72 @@ def bus_cases() -> list[FaultCase]:
              "the command's receiver is the plant's driver, not the ECU: the ECU cannot see its frames corrupted"),
         _bus("ecu.silent", "the ECU falls silent", {"kind": "silent", "node": "ECU"}, None,
              "a node cannot observe its own silence; its status stops, the plant's driver times out"),
-        _bus("babble", "a babbling node floods the bus with identifier 0x000 (500 kbit/s wire model)",
+        _bus("babble", "a babbling node floods the bus with identifier 0x000 (1 Mbit/s wire model)",
              {"kind": "babble"}, "SENSOR_TIMEOUT", bus_timing=True),
     ]
 
 
+#: the plant's faults: (name, group, description, [[fault]] table, expected code, why not observable)
+#: (magnitudes in SI units, docs/faults.md); a code of None with a reason: the soft ECU cannot see it
+PLANT_FAULTS = (
+    ("sensor_frame_missing", "sensor", "the plant does not send SENSOR_FRAME",
+     {"type": "SENSOR_FRAME_MISSING", "channel": "POSITION"}, "SENSOR_TIMEOUT", ""),
+    ("sensor_crc_corrupt", "sensor", "the plant's node sends SENSOR_FRAME with a corrupt CRC",
+     {"type": "SENSOR_CRC_CORRUPT"}, "SENSOR_E2E", ""),
+    ("sensor_counter_freeze", "sensor", "the plant's node freezes SENSOR_FRAME's alive counter",
+     {"type": "SENSOR_COUNTER_FREEZE"}, "SENSOR_E2E", ""),
+    ("position.stuck", "sensor", "the LVDT stuck at 4 mm",
+     {"type": "SENSOR_STUCK", "channel": "POSITION", "value": 4e-3}, "POSITION_RATE", ""),
+    ("position.stuck_last", "sensor", "the LVDT keeps its last reading",
+     {"type": "SENSOR_STUCK_LAST", "channel": "POSITION"}, "POSITION_PRESSURE_IMPLAUSIBLE", ""),
+    ("position.offset", "sensor", "the LVDT reads 1 mm high",
+     {"type": "SENSOR_OFFSET", "channel": "POSITION", "value": 1e-3}, "POSITION_RATE", ""),
+    ("position.gain", "sensor", "the LVDT's gain 30 % high",
+     {"type": "SENSOR_GAIN", "channel": "POSITION", "value": 0.3}, "POSITION_PRESSURE_IMPLAUSIBLE", ""),
+    ("position.noise", "sensor", "gaussian noise of 0.5 mm on the LVDT",
+     {"type": "SENSOR_NOISE", "channel": "POSITION", "value": 0.5e-3, "seed": 1}, "POSITION_RATE", ""),
+    ("position.invalid", "sensor", "the LVDT's reading invalid (the signal's invalid raw)",
+     {"type": "SENSOR_INVALID", "channel": "POSITION"}, "SENSOR_INVALID", ""),
+    ("chamber_pressure.stuck", "sensor", "the chamber pressure sensor stuck at 0",
+     {"type": "SENSOR_STUCK", "channel": "CHAMBER_PRESSURE", "value": 0.0}, "POSITION_PRESSURE_IMPLAUSIBLE", ""),
+    ("chamber_pressure.drift", "sensor", "the chamber pressure sensor drifting at 10 MPa/s",
+     {"type": "SENSOR_DRIFT", "channel": "CHAMBER_PRESSURE", "rate": 1e7}, "POSITION_PRESSURE_IMPLAUSIBLE", ""),
+    ("chamber_pressure.invalid", "sensor", "the chamber pressure reading invalid",
+     {"type": "SENSOR_INVALID", "channel": "CHAMBER_PRESSURE"}, "SENSOR_INVALID", ""),
+    ("supply_pressure.stuck_high", "sensor", "the supply pressure sensor stuck at 7 MPa",
+     {"type": "SENSOR_STUCK", "channel": "SUPPLY_PRESSURE", "value": 7e6}, "SUPPLY_HIGH", ""),
+    ("valve_current.offset", "sensor", "the Hall current sensor reads 0.5 A high",
+     {"type": "SENSOR_OFFSET", "channel": "VALVE_CURRENT", "value": 0.5}, "CURRENT_MISMATCH", ""),
+    ("supply_step", "hydraulic", "the supply pressure drops to 2.0 MPa",
+     {"type": "SUPPLY_STEP", "value": 2.0e6}, "SUPPLY_LOW", ""),
+    ("supply_ramp", "hydraulic", "the supply pressure falls at 20 MPa/s to 1.5 MPa",
+     {"type": "SUPPLY_RAMP", "value": 1.5e6, "rate": 2e7}, "SUPPLY_LOW", ""),
+    ("air_in_line", "hydraulic", "air in the line: bulk modulus 50 MPa",
+     {"type": "AIR_IN_LINE", "value": 5e7}, None,
+     "the loop still tracks: the slower line is within the controller's robustness"),
+    ("chamber_leak", "hydraulic", "a leak from the chamber to tank (0.5 mm^2)",
+     {"type": "CHAMBER_LEAK", "value": 5e-7}, "PRESSURE_TRACKING", ""),
+    ("spool_stuck", "hydraulic", "the spool jammed at its centre",
+     {"type": "SPOOL_STUCK_HERE"}, "PRESSURE_TRACKING", ""),
+    ("coil_open", "hydraulic", "the valve coil open circuit",
+     {"type": "COIL_OPEN"}, "CURRENT_MISMATCH", ""),
+    ("coil_short", "hydraulic", "a short in the coil circuit (current limited to 0.2 A)",
+     {"type": "COIL_SHORT", "value": 0.2}, "CURRENT_MISMATCH", ""),
+    ("coil_turn_short", "hydraulic", "30 % of the coil's turns shorted",
+     {"type": "COIL_TURN_SHORT", "value": 0.3}, "PRESSURE_TRACKING", ""),
+    ("line_blocked", "hydraulic", "the line blocked at the chamber port",
+     {"type": "LINE_BLOCKED", "value": 1e-6}, "PRESSURE_TRACKING", ""),
+    ("command_ignored", "hydraulic", "the plant's node ignores VALVE_COMMAND",
+     {"type": "COMMAND_IGNORED"}, "CURRENT_MISMATCH", ""),
+)
+
+
 def plant_cases() -> list[FaultCase]:
-    """The plant's faults through PLANT_FAULT (the [[fault]] steps the scenario accepts)."""
+    """The plant's faults through PLANT_FAULT ([[fault]] steps), those the scenario's fault types offer."""
     from bench.scenario import FAULT_TYPES
 
-    known = {
-        "SENSOR_SILENCE": ("sensor", "the sensor frame is not sent", {}, "SENSOR_TIMEOUT", ""),
-        "SENSOR_CRC_CORRUPT": ("sensor", "the plant sends its sensor frame with a corrupt CRC", {}, "SENSOR_E2E", ""),
-        "SENSOR_COUNTER_FREEZE": ("sensor", "the plant's sensor alive counter freezes", {}, "SENSOR_E2E", ""),
-        "POSITION_OFFSET": ("sensor", "the LVDT reads 1 mm high", {"value": 1e-3}, None,
-                            "no plausibility check of the position against the chamber pressure"),
-        "SUPPLY_PRESSURE": ("hydraulic", "the supply pressure drops to 2.0 MPa", {"value": 2.0e6}, "SUPPLY_LOW", ""),
-        "COMMAND_IGNORED": ("hydraulic", "the plant ignores the valve command", {}, None,
-                            "no plausibility check of the valve current against the demand"),
-    }
-    out = []
-    for kind in FAULT_TYPES:
-        if kind not in known:
-            continue
-        group, text, extra, expect, why = known[kind]
-        out.append(FaultCase(f"plant.{kind.lower()}", group, text, fault={"type": kind, **extra}, expect=expect,
-                             unobservable=why))
-    return out
+    return [FaultCase(f"plant.{name}", group, text, fault=dict(table), expect=expect, unobservable=why)
+            for name, group, text, table, expect, why in PLANT_FAULTS if table["type"] in FAULT_TYPES]
 
 
 def builtin_cases() -> list[FaultCase]:

@@ -7,6 +7,8 @@ soft ECU's detection rules and the case scenario's periods (:func:`deadline_s`):
   periods without a good frame; the ECU sees it at its next sample (Ts) and reports it in its
   next status frame (the status period).
 * SENSOR_E2E: ``E2E_ERRORS_TO_FAULT`` consecutive rejected frames, then the same sample and status.
+* SUPPLY_LOW: the supply reading below ``SUPPLY_LOW_PA`` (a step: at the next sensor frame; a ramp:
+  when it crosses the limit, (ps - limit) / rate after the start), then the same sample and status.
 
 A code whose rule this module does not know has no deadline: the case then fails with "no
 detection deadline stated", never passes on an invented one.
@@ -24,7 +26,7 @@ from bench.faults.judge import Expectation
 
 def deadline_s(code: str, scenario) -> float | None:
     """The longest time from injection to the code in ECU_STATUS the soft ECU's rules allow [s]."""
-    from soft_ecu.ecu_logic import E2E_ERRORS_TO_FAULT
+    from soft_ecu.ecu_logic import E2E_ERRORS_TO_FAULT, SUPPLY_LOW_PA
     from soft_ecu.node import DEFAULT_SENSOR_TIMEOUT_FACTOR
 
     mapping = scenario.mapping
@@ -35,6 +37,12 @@ def deadline_s(code: str, scenario) -> float | None:
         return DEFAULT_SENSOR_TIMEOUT_FACTOR * sensor + sensor + report
     if code == "SENSOR_E2E":
         return E2E_ERRORS_TO_FAULT * sensor + report
+    if code == "SUPPLY_LOW":
+        crossing = 0.0
+        for f in scenario.faults:
+            if f.type == "SUPPLY_RAMP":
+                crossing = max(crossing, (scenario.plant_config().ps - SUPPLY_LOW_PA) / f.rate)
+        return crossing + sensor + report
     return None
 
 
