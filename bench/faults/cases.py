@@ -28,7 +28,7 @@ import copy
 import fnmatch
 import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from hil_common.errors import ConfigError, must_be
@@ -59,6 +59,8 @@ class FaultCase:
         at: injection instant [s].
         duration: [s].
         bus_timing: run with the wire model (``--bus-timing`` at :data:`BITRATE`).
+        status_starved: the fault also keeps the ECU's status off the bus (a babbler): the code can
+            only be read once the fault ends, so its deadline runs from the fault's end.
     """
 
     name: str
@@ -71,7 +73,7 @@ class FaultCase:
     at: float = AT
     duration: float = DURATION
     bus_timing: bool = False
-    extra: dict = field(default_factory=dict, compare=False)
+    status_starved: bool = False
 
     @property
     def observable(self) -> bool:
@@ -98,19 +100,19 @@ class FaultCase:
     def as_dict(self) -> dict:
         return {"name": self.name, "group": self.group, "description": self.description, "fault": self.fault,
                 "bus_fault": self.bus_fault, "expect": self.expect, "unobservable": self.unobservable,
-                "at": self.at, "duration": self.duration, "bus_timing": self.bus_timing}
+                "at": self.at, "duration": self.duration, "bus_timing": self.bus_timing,
+                "status_starved": self.status_starved}
 
     @classmethod
     def from_dict(cls, data: dict) -> "FaultCase":
         return cls(data["name"], data["group"], data["description"], data.get("fault"), data.get("bus_fault"),
                    data.get("expect"), data.get("unobservable", ""), data["at"], data["duration"],
-                   data.get("bus_timing", False))
+                   data.get("bus_timing", False), data.get("status_starved", False))
 
 
-def _bus(name: str, description: str, table: dict, expect: str | None, unobservable: str = "",
-         bus_timing: bool = False, **timing) -> FaultCase:
+def _bus(name: str, description: str, table: dict, expect: str | None, unobservable: str = "", **more) -> FaultCase:
     return FaultCase(f"bus.{name}", "bus", description, bus_fault=table, expect=expect, unobservable=unobservable,
-                     bus_timing=bus_timing, **timing)
+                     **more)
 
 
 def bus_cases() -> list[FaultCase]:
@@ -154,7 +156,7 @@ def bus_cases() -> list[FaultCase]:
         _bus("ecu.silent", "the ECU falls silent", {"kind": "silent", "node": "ECU"}, None,
              "a node cannot observe its own silence; its status stops, the plant's driver times out"),
         _bus("babble", "a babbling node floods the bus with identifier 0x000 (1 Mbit/s wire model)",
-             {"kind": "babble"}, "SENSOR_TIMEOUT", bus_timing=True),
+             {"kind": "babble"}, "SENSOR_TIMEOUT", bus_timing=True, status_starved=True),
     ]
 
 

@@ -52,8 +52,12 @@ def soft_ecu(case: FaultCase, scenario) -> Expectation:
         return Expectation(None, None, None, source="no fault: no code may appear")
     if case.expect is None:
         return Expectation(None, None, None, source=f"not observable: {case.unobservable}")
-    return Expectation(case.expect, deadline_s(case.expect, scenario), "close",
-                       source="soft ECU's detection rules (bench.faults.expect)")
+    deadline = deadline_s(case.expect, scenario)
+    source = "soft ECU's detection rules (bench.faults.expect)"
+    if deadline is not None and case.status_starved:
+        deadline += case.duration
+        source += "; the status is starved with the bus, so the deadline runs from the fault's end"
+    return Expectation(case.expect, deadline, "close", source=source)
 
 
 def real_ecu(case: FaultCase, scenario, fault_codes: dict[str, int]) -> Expectation:
