@@ -39,6 +39,7 @@ LEAD_IN = 0.05  #: s
 AT = 0.15  #: s, default injection: during the opening (request at LEAD_IN, opening over 0.45 T)
 DURATION = 0.2  #: s, default duration
 DWELL = 0.25  #: s after the shift
+ECU_TS = 0.002  #: s, the soft ECU's sampling time in every case
 BITRATE = 1_000_000  #: bit/s of the wire model for the cases that need it (the run's traffic loads it ~60 %)
 NAME = re.compile(r"[a-z0-9][a-z0-9._-]{0,63}")
 HEALTHY = "healthy"  #: the case without a fault: the baseline of every other case
@@ -59,6 +60,8 @@ class FaultCase:
         at: injection instant [s].
         duration: [s].
         bus_timing: run with the wire model (``--bus-timing`` at :data:`BITRATE`).
+        condition_s: from the injection until the fault's condition is on the wire (a drift grows); the
+            detection deadline counts from then.
         status_starved: the fault also keeps the ECU's status off the bus (a babbler): the code can
             only be read once the fault ends, so its deadline runs from the fault's end.
     """
@@ -74,6 +77,7 @@ class FaultCase:
     duration: float = DURATION
     bus_timing: bool = False
     status_starved: bool = False
+    condition_s: float = 0.0  #: from the injection until the fault's condition is on the wire [s]
 
     @property
     def observable(self) -> bool:
@@ -87,7 +91,7 @@ class FaultCase:
         """The case's scenario as a table (``bench.scenario.from_dict`` validates it)."""
         data: dict[str, Any] = {
             "name": f"fault-{self.name}"[:64], "description": self.description, "clock": "lockstep",
-            "lead_in": LEAD_IN, "plant": {"pipeline": "short-rigid"}, "ecu": {"Ts": 0.002},
+            "lead_in": LEAD_IN, "plant": {"pipeline": "short-rigid"}, "ecu": {"Ts": ECU_TS},
             "shift": [{"command": "full", "T": SHIFT_T, "dwell": DWELL}],
         }
         timing = {"at": self.at, "duration": self.duration}
@@ -101,13 +105,14 @@ class FaultCase:
         return {"name": self.name, "group": self.group, "description": self.description, "fault": self.fault,
                 "bus_fault": self.bus_fault, "expect": self.expect, "unobservable": self.unobservable,
                 "at": self.at, "duration": self.duration, "bus_timing": self.bus_timing,
-                "status_starved": self.status_starved}
+                "status_starved": self.status_starved, "condition_s": self.condition_s}
 
     @classmethod
     def from_dict(cls, data: dict) -> "FaultCase":
         return cls(data["name"], data["group"], data["description"], data.get("fault"), data.get("bus_fault"),
                    data.get("expect"), data.get("unobservable", ""), data["at"], data["duration"],
-                   data.get("bus_timing", False), data.get("status_starved", False))
+                   data.get("bus_timing", False), data.get("status_starved", False),
+                   data.get("condition_s", 0.0))
 
 
 def _bus(name: str, description: str, table: dict, expect: str | None, unobservable: str = "", **more) -> FaultCase:
@@ -118,6 +123,9 @@ def _bus(name: str, description: str, table: dict, expect: str | None, unobserva
 def bus_cases() -> list[FaultCase]:
     """The transport's faults (hil_common.bus_faults) and what the soft ECU must make of them."""
     s, c = "SENSOR_FRAME", "VALVE_COMMAND"
+    from plant_emulator.node import DEFAULT_COMMAND_TIMEOUT_FACTOR
+
+    command_timeout = DEFAULT_COMMAND_TIMEOUT_FACTOR * ECU_TS  # the plant's driver drops the current then
     max_delta = ("E2E profile 1 with the catalogue's max delta counter of 14 accepts every counter step of 1..14 "
                  "(OKSOMELOST): the frames' data is fresh and their CRC good")
     no_timestamps = ("the frames carry no send time: a constant latency of a few sensor periods is invisible to "
@@ -148,79 +156,74 @@ def bus_cases() -> list[FaultCase]:
         _bus("plant.silent", "the plant falls silent on the ECU's bus",
              {"kind": "silent", "node": "PLANT"}, "SENSOR_TIMEOUT"),
         _bus("valve_command.drop_all", "every VALVE_COMMAND frame lost",
-             {"kind": "drop", "message": c}, None,
-             "the soft ECU does not receive its own command; the plant's driver times out and disables the valve"),
+             {"kind": "drop", "message": c}, "CURRENT_MISMATCH", condition_s=command_timeout),
         _bus("valve_command.bad_crc", "every VALVE_COMMAND frame with a wrong E2E CRC",
              {"kind": "bad_crc", "message": c}, None,
-             "the command's receiver is the plant's driver, not the ECU: the ECU cannot see its frames corrupted"),
-        _bus("ecu.silent", "the ECU falls silent", {"kind": "silent", "node": "ECU"}, None,
-             "a node cannot observe its own silence; its status stops, the plant's driver times out"),
+             "the plant's driver holds the last valid command, as for COMMAND_IGNORED (soft_ecu.diagnostics."
+             "UNOBSERVABLE): the ECU has no readback of its command"),
+        _bus("ecu.silent", "the ECU falls silent", {"kind": "silent", "node": "ECU"}, "CURRENT_MISMATCH",
+             status_starved=True),
         _bus("babble", "a babbling node floods the bus with identifier 0x000 (1 Mbit/s wire model)",
              {"kind": "babble"}, "SENSOR_TIMEOUT", bus_timing=True, status_starved=True),
     ]
 
 
-#: the plant's faults: (name, group, description, [[fault]] table, expected code, why not observable)
-#: (magnitudes in SI units, docs/faults.md); a code of None with a reason: the soft ECU cannot see it
-PLANT_FAULTS = (
-    ("sensor_frame_missing", "sensor", "the plant does not send SENSOR_FRAME",
-     {"type": "SENSOR_FRAME_MISSING", "channel": "POSITION"}, "SENSOR_TIMEOUT", ""),
-    ("sensor_crc_corrupt", "sensor", "the plant's node sends SENSOR_FRAME with a corrupt CRC",
-     {"type": "SENSOR_CRC_CORRUPT"}, "SENSOR_E2E", ""),
-    ("sensor_counter_freeze", "sensor", "the plant's node freezes SENSOR_FRAME's alive counter",
-     {"type": "SENSOR_COUNTER_FREEZE"}, "SENSOR_E2E", ""),
-    ("position.stuck", "sensor", "the LVDT stuck at 4 mm",
-     {"type": "SENSOR_STUCK", "channel": "POSITION", "value": 4e-3}, "POSITION_RATE", ""),
-    ("position.stuck_last", "sensor", "the LVDT keeps its last reading",
-     {"type": "SENSOR_STUCK_LAST", "channel": "POSITION"}, "POSITION_PRESSURE_IMPLAUSIBLE", ""),
-    ("position.offset", "sensor", "the LVDT reads 1 mm high",
-     {"type": "SENSOR_OFFSET", "channel": "POSITION", "value": 1e-3}, "POSITION_RATE", ""),
-    ("position.gain", "sensor", "the LVDT's gain 30 % high",
-     {"type": "SENSOR_GAIN", "channel": "POSITION", "value": 0.3}, "POSITION_PRESSURE_IMPLAUSIBLE", ""),
-    ("position.noise", "sensor", "gaussian noise of 0.5 mm on the LVDT",
-     {"type": "SENSOR_NOISE", "channel": "POSITION", "value": 0.5e-3, "seed": 1}, "POSITION_RATE", ""),
-    ("position.invalid", "sensor", "the LVDT's reading invalid (the signal's invalid raw)",
-     {"type": "SENSOR_INVALID", "channel": "POSITION"}, "SENSOR_INVALID", ""),
-    ("chamber_pressure.stuck", "sensor", "the chamber pressure sensor stuck at 0",
-     {"type": "SENSOR_STUCK", "channel": "CHAMBER_PRESSURE", "value": 0.0}, "POSITION_PRESSURE_IMPLAUSIBLE", ""),
-    ("chamber_pressure.drift", "sensor", "the chamber pressure sensor drifting at 10 MPa/s",
-     {"type": "SENSOR_DRIFT", "channel": "CHAMBER_PRESSURE", "rate": 1e7}, "POSITION_PRESSURE_IMPLAUSIBLE", ""),
-    ("chamber_pressure.invalid", "sensor", "the chamber pressure reading invalid",
-     {"type": "SENSOR_INVALID", "channel": "CHAMBER_PRESSURE"}, "SENSOR_INVALID", ""),
-    ("supply_pressure.stuck_high", "sensor", "the supply pressure sensor stuck at 7 MPa",
-     {"type": "SENSOR_STUCK", "channel": "SUPPLY_PRESSURE", "value": 7e6}, "SUPPLY_HIGH", ""),
-    ("valve_current.offset", "sensor", "the Hall current sensor reads 0.5 A high",
-     {"type": "SENSOR_OFFSET", "channel": "VALVE_CURRENT", "value": 0.5}, "CURRENT_MISMATCH", ""),
-    ("supply_step", "hydraulic", "the supply pressure drops to 2.0 MPa",
-     {"type": "SUPPLY_STEP", "value": 2.0e6}, "SUPPLY_LOW", ""),
-    ("supply_ramp", "hydraulic", "the supply pressure falls at 20 MPa/s to 1.5 MPa",
-     {"type": "SUPPLY_RAMP", "value": 1.5e6, "rate": 2e7}, "SUPPLY_LOW", ""),
-    ("air_in_line", "hydraulic", "air in the line: bulk modulus 50 MPa",
-     {"type": "AIR_IN_LINE", "value": 5e7}, None,
-     "the loop still tracks: the slower line is within the controller's robustness"),
-    ("chamber_leak", "hydraulic", "a leak from the chamber to tank (0.5 mm^2)",
-     {"type": "CHAMBER_LEAK", "value": 5e-7}, "PRESSURE_TRACKING", ""),
-    ("spool_stuck", "hydraulic", "the spool jammed at its centre",
-     {"type": "SPOOL_STUCK_HERE"}, "PRESSURE_TRACKING", ""),
-    ("coil_open", "hydraulic", "the valve coil open circuit",
-     {"type": "COIL_OPEN"}, "CURRENT_MISMATCH", ""),
-    ("coil_short", "hydraulic", "a short in the coil circuit (current limited to 0.2 A)",
-     {"type": "COIL_SHORT", "value": 0.2}, "CURRENT_MISMATCH", ""),
-    ("coil_turn_short", "hydraulic", "30 % of the coil's turns shorted",
-     {"type": "COIL_TURN_SHORT", "value": 0.3}, "PRESSURE_TRACKING", ""),
-    ("line_blocked", "hydraulic", "the line blocked at the chamber port",
-     {"type": "LINE_BLOCKED", "value": 1e-6}, "PRESSURE_TRACKING", ""),
-    ("command_ignored", "hydraulic", "the plant's node ignores VALVE_COMMAND",
-     {"type": "COMMAND_IGNORED"}, "CURRENT_MISMATCH", ""),
-)
+#: the size of each plant fault the matrix injects (the [[fault]] table beyond its type and channel),
+#: keyed as the soft ECU's diagnostics table names faults ("TYPE" or "TYPE:CHANNEL"); SI units
+MAGNITUDES: dict[str, dict] = {
+    "SUPPLY_STEP": {"value": 2.0e6}, "SUPPLY_PRESSURE": {"value": 2.0e6},
+    "SUPPLY_RAMP": {"value": 1.5e6, "rate": 2e7},
+    "SENSOR_STUCK:SUPPLY_PRESSURE": {"value": 2.0e6}, "SENSOR_OFFSET:SUPPLY_PRESSURE": {"value": 3.0e6},
+    "SENSOR_GAIN:SUPPLY_PRESSURE": {"value": 0.6},
+    "SENSOR_STUCK:POSITION": {"value": 13e-3}, "SENSOR_STUCK:CHAMBER_PRESSURE": {"value": -0.48e6},
+    "SENSOR_STUCK:VALVE_CURRENT": {"value": 3.0},
+    "SENSOR_OFFSET:POSITION": {"value": 2e-3}, "POSITION_OFFSET": {"value": 2e-3},
+    "SENSOR_OFFSET:CHAMBER_PRESSURE": {"value": 1.0e6}, "SENSOR_GAIN:CHAMBER_PRESSURE": {"value": 0.6},
+    "SENSOR_DRIFT:POSITION": {"rate": 0.1},
+    "SENSOR_OFFSET:VALVE_CURRENT": {"value": 0.5},
+    "LINE_BLOCKED": {"value": 1e-6}, "SPOOL_STUCK": {"value": 1.0e-3},
+    "COIL_SHORT": {"value": 0.2}, "AIR_IN_LINE": {"value": 5e7}, "CHAMBER_LEAK": {"value": 5e-7},
+    "COIL_TURN_SHORT": {"value": 0.3}, "SENSOR_NOISE": {"value": 5e-6, "seed": 1},
+}
+#: faults whose condition is on the wire only some time after the injection (a drift's reading grows):
+#: the diagnostics' deadlines count from then. A drift of 0.1 m/s is 3 mm after 30 ms, beyond the
+#: spring band's width anywhere on the travel (MODEL.md 3.4: 1.4 kN of hysteresis at most, a slope
+#: of 0.1..0.4 kN/mm); a ramp's crossing is computed from the supply (bench.faults.expect).
+CONDITION_S = {"SENSOR_DRIFT:POSITION": 0.03}
+#: the channel of a sensor kind that the diagnostics table names without one (SENSOR_NOISE)
+DEFAULT_CHANNEL = {"SENSOR_NOISE": "POSITION"}
 
 
 def plant_cases() -> list[FaultCase]:
-    """The plant's faults through PLANT_FAULT ([[fault]] steps), those the scenario's fault types offer."""
-    from bench.scenario import FAULT_TYPES
+    """A case for every fault the soft ECU's diagnostics table names, and every one it cannot observe.
 
-    return [FaultCase(f"plant.{name}", group, text, fault=dict(table), expect=expect, unobservable=why)
-            for name, group, text, table, expect, why in PLANT_FAULTS if table["type"] in FAULT_TYPES]
+    The expected code and why a fault is not observable come from :data:`soft_ecu.diagnostics.DIAGNOSTICS`
+    and :data:`~soft_ecu.diagnostics.UNOBSERVABLE`; only the fault's size is the matrix's
+    (:data:`MAGNITUDES`). A fault the scenario's [[fault]] cannot inject is left out.
+    """
+    from bench.scenario import FAULT_TYPES
+    from soft_ecu.diagnostics import DIAGNOSTICS, UNOBSERVABLE
+
+    keyed: dict[str, tuple[str | None, str]] = {}
+    for diag in DIAGNOSTICS.values():
+        for key in diag.faults:
+            keyed.setdefault(key, (diag.code, ""))
+    for key, why in UNOBSERVABLE.items():
+        keyed.setdefault(key, (None, why))
+    out = []
+    for key, (code, why) in keyed.items():
+        kind, _, channel = key.partition(":")
+        if kind not in FAULT_TYPES:
+            continue
+        channel = channel or DEFAULT_CHANNEL.get(kind, "")
+        table = {"type": kind, **({"channel": channel} if channel else {}), **MAGNITUDES.get(key, {})}
+        sensor = kind.startswith("SENSOR_") and channel
+        name = f"plant.{channel.lower() + '.' if channel else ''}{kind.lower()}"
+        size = ", ".join(f"{k} {v:g}" for k, v in MAGNITUDES.get(key, {}).items() if k != "seed")
+        text = f"{kind}{' on ' + channel if channel else ''}{' (' + size + ')' if size else ''}"
+        out.append(FaultCase(name, "sensor" if sensor else "plant", text, fault=table, expect=code,
+                             unobservable=why, condition_s=CONDITION_S.get(key, 0.0)))
+    return out
 
 
 def builtin_cases() -> list[FaultCase]:

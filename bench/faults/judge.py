@@ -6,10 +6,11 @@ Per case (:func:`judge`):
   injection; a code before it is a false detection. Time to detection against the deadline.
 * **code**: the reported code against the expected one (the bench's name; with ``--real-ecu`` the
   ECU's own value from the mapping's ``[fault_codes]``).
-* **reaction** (:data:`REACTIONS`): ``close``: from detection plus :data:`REACTION_S` on, the valve
-  driver is off (PLANT_STATUS.DriverState not ON) and the clutch does not open further
-  (x at most :data:`OPENING_TOLERANCE_M` above its value at detection), and it is closed
-  (x <= :data:`CLOSED_M`) by the end of the run.
+* **reaction** (:data:`REACTIONS`, the diagnostics table's): from detection plus :data:`REACTION_S`
+  on, DRIVER_OFF: the valve driver off (PLANT_STATUS.DriverState not ON); CONTROLLED_CLOSE and
+  DEGRADED: the driver kept on (the ECU keeps control). DRIVER_OFF and CONTROLLED_CLOSE: the clutch
+  does not open further (x at most :data:`OPENING_TOLERANCE_M` above its value at detection) and
+  is closed (x <= :data:`CLOSED_M`) by the end of the run.
 * **limits**: the plant's truth inside its physical limits (:func:`limits`): travel within
   0..x_max, line and chamber pressure between a vacuum (:data:`VACUUM_PA`, gauge) and
   :data:`PRESSURE_FACTOR` x ps.
@@ -31,7 +32,7 @@ import numpy as np
 from bench.faults.cases import FaultCase
 from bench.metrics import decode_frames
 
-REACTIONS = ("close",)
+REACTIONS = ("DRIVER_OFF", "CONTROLLED_CLOSE", "DEGRADED")  #: soft_ecu.diagnostics.Reaction
 REACTION_S = 0.05  #: s after detection by which the reaction must be in place
 OPENING_TOLERANCE_M = 0.2e-3  #: how much the clutch may still open after the reaction is due [m]
 CLOSED_M = 0.5e-3  #: the clutch is closed below this [m]
@@ -47,7 +48,7 @@ class Expectation:
 
     code: str | None  #: the bench's FaultCode name; None: not observable
     deadline_s: float | None  #: time to detection allowed [s]
-    reaction: str | None = "close"  #: one of REACTIONS, or None (not judged)
+    reaction: str | None = "DRIVER_OFF"  #: one of REACTIONS, or None (not judged)
     code_value: int | None = None  #: --real-ecu: the ECU's own value of the code (mapping [fault_codes])
     source: str = ""  #: where the code and deadline come from
 
@@ -227,33 +228,49 @@ def limits(decoded, scenario) -> tuple[str, bool]:
 
 
 def reaction(decoded, truth: Trace, t_detect: float, kind: str) -> tuple[str, bool]:
-    """The reaction after detection at ``t_detect`` (absolute time), and whether it is the one expected."""
+    """The reaction after detection at ``t_detect`` (absolute time), and whether it is the one expected.
+
+    DRIVER_OFF: the driver off from REACTION_S after detection, the clutch not opening further and
+    closed by the end. CONTROLLED_CLOSE: the driver kept on, the clutch not opening further and closed
+    by the end. DEGRADED: the driver kept on (the ECU keeps control; the shift under way goes on).
+    """
     if kind not in REACTIONS:
         return f"unknown reaction {kind!r}", False
-    status = decoded.get("PLANT_STATUS")
-    due = t_detect + REACTION_S
-    problems = []
-    driver = "driver ?"
-    if status is not None and "DriverState" in status.values:
-        from hil_common.enums import DriverState
-
-        after = status.values["DriverState"][status.t >= due]
-        on = int(np.sum(after == DriverState.ON))
-        driver = "driver off" if after.size and not on else f"driver on in {on} of {after.size} status frames"
-        if on or not after.size:
-            problems.append(driver)
     if truth.t.size == 0:
         return "no truth recorded", False
+    due = t_detect + REACTION_S
+    problems = []
+    on, total = _driver_on(decoded, due)
+    driver = "driver ?" if total is None else ("driver off" if not on else
+                                                "driver on" if on == total else f"driver on in {on} of {total}")
+    if total is None or total == 0:
+        problems.append("no PLANT_STATUS after the reaction was due")
+    elif kind == "DRIVER_OFF" and on:
+        problems.append(f"{driver} (expected off)")
+    elif kind != "DRIVER_OFF" and on < total:
+        problems.append(f"{driver} (expected the ECU to keep control)")
     x_at = float(np.interp(t_detect, truth.t, truth.x))
     later = truth.x[truth.t >= due]
-    rise = float(np.max(later) - x_at) if later.size else 0.0
     x_end = float(truth.x[-1])
-    text = f"{driver}, x {x_at * 1e3:.2f} -> {x_end * 1e3:.2f} mm"
-    if rise > OPENING_TOLERANCE_M:
-        problems.append(f"the clutch opened {rise * 1e3:.2f} mm more after the reaction was due")
-    if x_end > CLOSED_M:
-        problems.append(f"not closed at the end (x = {x_end * 1e3:.2f} mm)")
-    return ("; ".join([text] + problems) if problems else f"closing: {text}"), not problems
+    text = f"{kind}: {driver}, x {x_at * 1e3:.2f} -> {x_end * 1e3:.2f} mm"
+    if kind != "DEGRADED":
+        rise = float(np.max(later) - x_at) if later.size else 0.0
+        if rise > OPENING_TOLERANCE_M:
+            problems.append(f"the clutch opened {rise * 1e3:.2f} mm more after the reaction was due")
+        if x_end > CLOSED_M:
+            problems.append(f"not closed at the end (x = {x_end * 1e3:.2f} mm)")
+    return ("; ".join([text] + problems) if problems else text), not problems
+
+
+def _driver_on(decoded, due: float) -> tuple[int, int | None]:
+    """PLANT_STATUS frames from ``due`` on with the valve driver ON, and how many there are (None: no status)."""
+    from hil_common.enums import DriverState
+
+    status = decoded.get("PLANT_STATUS")
+    if status is None or "DriverState" not in status.values:
+        return 0, None
+    after = status.values["DriverState"][status.t >= due]
+    return int(np.sum(after == DriverState.ON)), int(after.size)
 
 
 def degradation(truth: Trace, baseline: Trace | None, case: FaultCase) -> tuple[float | None, float | None]:
