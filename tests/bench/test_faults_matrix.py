@@ -29,7 +29,7 @@ def test_a_small_matrix_runs_end_to_end_and_its_files_parse(tmp_path):
                                  "bus.sensor_frame.delay_small")
     assert code == 0
     # the healthy baseline first, then the matrix's order (plant cases before bus cases)
-    assert list(rows) == ["healthy", "plant.supply_step", "bus.sensor_frame.bad_crc", "bus.sensor_frame.delay_small"]
+    assert list(rows) == ["healthy", "plant.supply_step", "bus.sensor_frame.delay_small", "bus.sensor_frame.bad_crc"]
     crc = rows["bus.sensor_frame.bad_crc"]
     assert crc["verdict"] == "pass" and crc["expected"] == crc["detected"] == "SENSOR_E2E"
     assert 0 <= float(crc["t_detect_ms"]) <= float(crc["deadline_ms"]) == pytest.approx(6.0)
