@@ -115,3 +115,40 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path):
     assert main(["faults", "no-such-case", "--out", str(out)]) == 2
     assert main(["faults", "--jobs", "0", "--out", str(out)]) == 2
     assert not out.exists()
+
+
+def _mapping_with(tmp_path, table: str):
+    from hil_common.mapping import mappings_dir
+
+    text = (mappings_dir() / "clutch.toml").read_text(encoding="utf-8")
+    path = tmp_path / "ecu.toml"
+    dbc = (mappings_dir() / "clutch.toml").parent.parent / "clutch.dbc"
+    path.write_text(text.replace('catalogue = "../clutch.dbc"', f'catalogue = "{dbc.as_posix()}"') + "\n" + table,
+                    encoding="utf-8")
+    return path
+
+
+def test_a_mapping_carries_the_ecus_fault_codes(tmp_path):
+    from bench.commands.faults_cmd import fault_codes_of
+    from hil_common.mapping import MappingError, load_mapping
+
+    path = _mapping_with(tmp_path, '[fault_codes]\nSUPPLY_STEP = 0x21\n"bus.sensor_frame.drop_all" = 16\n')
+    assert load_mapping(path).fault_codes == {"SUPPLY_STEP": 0x21, "bus.sensor_frame.drop_all": 16}
+    assert fault_codes_of(builtin_cases(), {"mapping": str(path)}) == {"SUPPLY_STEP": 33, "bus.sensor_frame.drop_all": 16}
+    bad = _mapping_with(tmp_path, '[fault_codes]\nSUPPLY_STEP = -1\n')
+    with pytest.raises(MappingError, match=r"\[fault_codes\] SUPPLY_STEP"):
+        load_mapping(bad)
+    unknown = _mapping_with(tmp_path, '[fault_codes]\nNO_SUCH_FAULT = 3\n')
+    with pytest.raises(ConfigError, match="NO_SUCH_FAULT"):
+        fault_codes_of(builtin_cases(), {"mapping": str(unknown)})
+
+
+def test_real_ecu_expectations_come_from_the_fault_codes():
+    from bench.faults.expect import real_ecu, soft_ecu
+    from bench.scenario import from_dict
+
+    case = select(builtin_cases(), ["plant.supply_step"])[0]
+    scenario = from_dict(case.scenario())
+    got = real_ecu(case, scenario, {"SUPPLY_STEP": 0x21})
+    assert got.code_value == 0x21 and got.deadline_s == soft_ecu(case, scenario).deadline_s
+    assert real_ecu(case, scenario, {}).code is None  # not listed: not observable for that ECU
