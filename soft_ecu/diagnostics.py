@@ -75,7 +75,7 @@ class Diagnostic:
 POSITION_MIN_M, POSITION_MAX_M = -0.5e-3, 12.5e-3  #: travel 0..x_max = 12 mm (2.7) plus the LVDT's margin
 P2_MIN_PA = -0.4e6  #: the chamber rings a few hundred Pa below tank at most (docs/faults.md 2.4)
 P2_ABOVE_PS_PA = 1.0e6  #: p2 cannot exceed ps by more than the line's water hammer
-SUPPLY_LOW_PA = 2.5e6  #: soft_ecu.ecu_logic.SUPPLY_LOW_PA: the flow the stroke needs (3.5)
+SUPPLY_LOW_PA = 2.5e6  #: below this the valve cannot deliver the flow the stroke needs (MODEL.md 3.5)
 SUPPLY_HIGH_PA = 7.5e6  #: 1.5 x the nominal 5 MPa (3.5): beyond the valve inversion's design
 CURRENT_MIN_A, CURRENT_MAX_A = -0.3, 2.5  #: the demand saturates at i_max = 2 A (3.2)
 POSITION_RATE_MAX_M_S = 0.6  #: the valve's full flow moves the piston at 0.126 m/s (3.5); a jump is a sensor
@@ -85,7 +85,7 @@ STOP_ZONE_M = 0.3e-3  #: near an end stop the stop reaction takes any force push
 VELOCITY_TAU_S = 4e-3  #: low-pass of the position difference (velocity estimate)
 PLAUSIBILITY_S = 0.02  #: the spring residual out of band this long trips
 TRACKING_PA = 1.5e6  #: |p2 - p2*| beyond this ...
-TRACKING_S = 0.08  #: ... this long (the valve not saturated) trips PRESSURE_TRACKING
+TRACKING_S = 0.1  #: ... this long trips PRESSURE_TRACKING (fault-free runs hold 1.07 MPa for 80 ms at most)
 CURRENT_ERROR_A = 0.3  #: |i - i*| (both low-passed) beyond this ...
 CURRENT_S = 0.02  #: ... this long trips CURRENT_MISMATCH
 CURRENT_TAU_S = 3e-3  #: low-pass of the current error (the driver's loop settles in about 1.5 ms, 4.3)
@@ -108,14 +108,14 @@ DIAGNOSTICS: dict[str, Diagnostic] = {d.code: d for d in (
                ("SENSOR_CRC_CORRUPT", "SENSOR_COUNTER_FREEZE")),
     Diagnostic("SENSOR_INVALID", "3 consecutive sensor frames carrying a signal's invalid (all-ones) raw", 0.006,
                Reaction.DRIVER_OFF, True, _DRIVER_OFF_RECOVERY, tuple(f"SENSOR_INVALID:{c}" for c in _S)),
-    Diagnostic("SUPPLY_LOW", f"supply pressure below {SUPPLY_LOW_PA:g} Pa (the stroke's flow, MODEL.md 3.5)", 0.004,
+    Diagnostic("SUPPLY_LOW", f"supply pressure below {SUPPLY_LOW_PA:g} Pa (the stroke's flow, docs/model.md 3.5)", 0.004,
                Reaction.DRIVER_OFF, True, _DRIVER_OFF_RECOVERY,
                ("SUPPLY_STEP", "SUPPLY_RAMP", "SUPPLY_PRESSURE", "SENSOR_STUCK:SUPPLY_PRESSURE")),
     Diagnostic("SUPPLY_HIGH", f"supply pressure above {SUPPLY_HIGH_PA:g} Pa for {RANGE_SAMPLES} samples", 0.008,
                Reaction.CONTROLLED_CLOSE, False, _AUTO_RECOVERY,
                ("SENSOR_OFFSET:SUPPLY_PRESSURE", "SENSOR_GAIN:SUPPLY_PRESSURE")),
     Diagnostic("POSITION_RANGE", f"position outside [{POSITION_MIN_M:g}, {POSITION_MAX_M:g}] m for {RANGE_SAMPLES} "
-               "samples (travel 0..12 mm, MODEL.md 2.7)", 0.008, Reaction.DRIVER_OFF, True, _DRIVER_OFF_RECOVERY,
+               "samples (travel 0..12 mm, docs/model.md 2.7)", 0.008, Reaction.DRIVER_OFF, True, _DRIVER_OFF_RECOVERY,
                ("SENSOR_STUCK:POSITION",)),
     Diagnostic("CHAMBER_PRESSURE_RANGE", f"chamber pressure below {P2_MIN_PA:g} Pa or above ps + "
                f"{P2_ABOVE_PS_PA:g} Pa for {RANGE_SAMPLES} samples", 0.008, Reaction.DRIVER_OFF, True,
@@ -127,14 +127,14 @@ DIAGNOSTICS: dict[str, Diagnostic] = {d.code: d for d in (
                "valve's full flow moves the piston at 0.13 m/s)", 0.004, Reaction.DRIVER_OFF, True,
                _DRIVER_OFF_RECOVERY, ("SENSOR_OFFSET:POSITION", "POSITION_OFFSET")),
     Diagnostic("POSITION_PRESSURE_IMPLAUSIBLE", "A p2 outside the spring's band [fc(x), f0(x)] + b v "
-               f"(+- {SPRING_MARGIN_N:g} N) for {PLAUSIBILITY_S:g} s (MODEL.md 2.7, 3.4)",
+               f"(+- {SPRING_MARGIN_N:g} N) for {PLAUSIBILITY_S:g} s (docs/model.md 2.7, 3.4)",
                PLAUSIBILITY_S + 0.015, Reaction.DRIVER_OFF, True, _DRIVER_OFF_RECOVERY,
                ("SENSOR_OFFSET:CHAMBER_PRESSURE", "SENSOR_GAIN:CHAMBER_PRESSURE", "SENSOR_STUCK_LAST:POSITION",
                 "SENSOR_DRIFT:POSITION")),
-    Diagnostic("PRESSURE_TRACKING", f"|p2 - p2*| above {TRACKING_PA:g} Pa for {TRACKING_S:g} s with the valve "
-               "not saturated (the chamber does not follow the command)", TRACKING_S + 0.01, Reaction.DRIVER_OFF,
+    Diagnostic("PRESSURE_TRACKING", f"abs(p2 - p2*) above {TRACKING_PA:g} Pa for {TRACKING_S:g} s (the chamber "
+               "does not follow the command)", TRACKING_S + 0.01, Reaction.DRIVER_OFF,
                True, _DRIVER_OFF_RECOVERY, ("LINE_BLOCKED", "SPOOL_STUCK")),
-    Diagnostic("CURRENT_MISMATCH", f"|i - i*| above {CURRENT_ERROR_A:g} A for {CURRENT_S:g} s with the driver "
+    Diagnostic("CURRENT_MISMATCH", f"abs(i - i*) above {CURRENT_ERROR_A:g} A for {CURRENT_S:g} s with the driver "
                "enabled (the coil does not carry the demand)", CURRENT_S + 0.01, Reaction.DRIVER_OFF, True,
                _DRIVER_OFF_RECOVERY, ("COIL_OPEN", "COIL_SHORT", "SENSOR_OFFSET:VALVE_CURRENT")),
     Diagnostic("BAD_REQUEST", "a shift request the state cannot serve (not a fault of the plant)", 0.004,
@@ -199,7 +199,7 @@ class Diagnostics:
         self._n = [0] * 7  # consecutive samples: x range, p2 range, ps high, i range, spring, tracking, current
 
     def sample(self, x: float, p2: float, ps: float, i: float, i_demand: float, p2_ref: float,
-               controlling: bool, saturated: bool) -> FaultCode:
+               controlling: bool) -> FaultCode:
         """Check one sample's readings; returns ``self.fault`` (FaultCode.NONE when none holds).
 
         Args:
@@ -208,7 +208,6 @@ class Diagnostics:
             i_demand: the current demand sent at the previous sample [A].
             p2_ref: the pressure reference of the previous sample [Pa].
             controlling: the ECU drove the valve at the previous sample (not INIT, not FAULT).
-            saturated: the valve inversion saturated at the previous sample.
         """
         n = self._n
         fault = _NONE
@@ -229,10 +228,10 @@ class Diagnostics:
         if controlling:
             if not fault:
                 fault = self._spring(x, p2)
-            n[5] = n[5] + 1 if not saturated and abs(p2 - p2_ref) > TRACKING_PA else 0
+            n[5] = n[5] + 1 if abs(p2 - p2_ref) > TRACKING_PA else 0
             if not fault and n[5] >= self._n_track:
                 fault = _TRACKING
-            if i == i:
+            if i == i and not n[3]:  # a reading out of range is CURRENT_RANGE's, not the coil's
                 self._di += self._a_i * (i - i_demand - self._di)
                 n[6] = n[6] + 1 if abs(self._di) > CURRENT_ERROR_A else 0
                 if not fault and n[6] >= self._n_current:
