@@ -40,10 +40,13 @@ embedded bus, where the channel's time is the run's time (:func:`check_placement
 
 from __future__ import annotations
 
+import heapq
 import math
 import random
 from dataclasses import dataclass, field
 from typing import Any
+
+import can
 
 from hil_common.e2e_profiles import E2ESender, E2ESettings, _counter_access
 from hil_common.embedded_bus import MAX_CLASSIC, SharedFrame, restamp, share
@@ -284,7 +287,7 @@ class BusFaultLayer:
             for key in st.spec.frame_ids:
                 self._by_id.setdefault(key, []).append(st)
         self._babble = [st for st in self.states if st.spec.kind == "babble"]
-        self._delayed: list[tuple[float, int, SharedFrame, object]] = []
+        self._delayed: list[tuple[float, int, SharedFrame, object]] = []  #: heap by (due, order sent)
         self._seq = 0
         self._babblers = [_Babbler(k) for k in range(64)]
         self._babble_turn = 0
@@ -318,11 +321,10 @@ class BusFaultLayer:
 
     def advance(self, seconds: float) -> None:
         """Virtual time reaches ``seconds``: delayed frames that are due go on; a babbler fills the wire."""
-        if self._delayed:
-            self._delayed.sort(key=lambda item: (item[0], item[1]))
-            while self._delayed and self._delayed[0][0] <= seconds + 1e-12:
-                due, _, frame, sender = self._delayed.pop(0)
-                self.channel.forward(restamp(frame, max(due, frame.timestamp), True), sender)
+        delayed = self._delayed
+        while delayed and delayed[0][0] <= seconds + 1e-12:
+            due, _, frame, sender = heapq.heappop(delayed)
+            self.channel.forward(restamp(frame, max(due, frame.timestamp), True), sender)
         for st in self.states:
             if st.held is not None and seconds >= st.spec.end - 1e-12:  # the fault ended with a frame held
                 frame, sender = st.held
@@ -359,7 +361,7 @@ class BusFaultLayer:
             return [(frame, sender)]
         if kind == "delay":
             counts.delayed += 1
-            self._delayed.append((t + spec.magnitude, self._seq, frame, sender))
+            heapq.heappush(self._delayed, (t + spec.magnitude, self._seq, frame, sender))
             self._seq += 1
             return []
         if kind == "reorder":
@@ -416,8 +418,6 @@ class BusFaultLayer:
 
 def _reframe(frame: SharedFrame, data: bytes) -> SharedFrame:
     """``frame`` with another payload (its length and DLC follow)."""
-    import can
-
     msg = can.Message(timestamp=frame.timestamp, arbitration_id=frame.arbitration_id,
                       is_extended_id=frame.is_extended_id, data=data, is_fd=frame.is_fd,
                       bitrate_switch=frame.bitrate_switch)
@@ -425,8 +425,6 @@ def _reframe(frame: SharedFrame, data: bytes) -> SharedFrame:
 
 
 def _babble_frame(t: float, channel) -> SharedFrame:
-    import can
-
     msg = can.Message(arbitration_id=BABBLE_ID, is_extended_id=False, data=b"\xff" * 8)
     return share(msg, t, channel, True)
 

@@ -200,3 +200,38 @@ def test_babble_without_a_wire_model_is_refused(link):
 def test_bad_steps_name_their_key(table, key):
     with pytest.raises(ConfigError, match=key.replace("[", r"\[").replace("]", r"\]")):
         faults(table)
+
+
+def _scenario(**bus_fault):
+    from bench.scenario import from_dict
+
+    return from_dict({"name": "bus-fault", "lead_in": 0.02, "shift": [{"command": "full", "T": 0.25, "dwell": 0.05}],
+                      "bus_fault": [{"at": 0.1, "duration": 0.05, **bus_fault}]})
+
+
+def test_a_scenario_step_runs_in_a_lockstep_run_and_its_metrics_count_it(tmp_path):
+    from bench.orchestrator import Orchestrator, RunOptions
+    from hil_common.bus import embedded_settings
+
+    scenario = _scenario(kind="drop", message="SENSOR_FRAME", expect_fault="SENSOR_TIMEOUT")
+    assert scenario.bus_faults[0].expect_fault == "SENSOR_TIMEOUT"
+    result = Orchestrator(scenario, embedded_settings(), RunOptions(logs_dir=tmp_path)).run()
+    assert result.status == "completed"
+    (counted,) = result.metrics["bus_faults"]
+    assert counted["kind"] == "drop" and counted["frames"] == counted["dropped"] == 50  # 1 ms frames for 50 ms
+    sensor = result.metrics["messages"]["SENSOR_FRAME"]
+    assert sensor["timeouts"] == 1  # the bench's own monitor saw the silence on the same wire
+    faults = next(v for v in result.metrics["verdicts"] if v["name"] == "ecu faults as expected")
+    assert faults["passed"] and faults["value"] == ["SENSOR_TIMEOUT"]
+
+
+def test_bus_faults_are_refused_where_the_transport_is_not_modelled(tmp_path):
+    from bench.orchestrator import Orchestrator, RunOptions
+    from hil_common.bus import embedded_settings
+
+    scenario = _scenario(kind="drop", message="SENSOR_FRAME")
+    with pytest.raises(ConfigError, match="lockstep"):
+        Orchestrator(scenario, embedded_settings(), RunOptions(clock="realtime", logs_dir=tmp_path))
+    with pytest.raises(ConfigError, match="bus-timing"):
+        Orchestrator(_scenario(kind="babble"), embedded_settings(), RunOptions(logs_dir=tmp_path))
+    assert not any(tmp_path.iterdir())  # refused before anything is written
