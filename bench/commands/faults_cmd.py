@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import platform
 import sys
 import time
@@ -62,11 +64,6 @@ def run(args, argv) -> int:
     from hil_common.textfile import check_output_folder
 
     cases = choose(args)
-    if not getattr(args, "verbose", 0):  # every case's nodes warn about the fault they meet: the rows say it
-        import logging
-
-        for name in ("soft_ecu", "plant_emulator", "bench.bench_node"):
-            logging.getLogger(name).setLevel(logging.ERROR)
     if args.list:
         for c in cases:
             print(f"{c.name:<40} {c.expect or 'not observable':<16} {c.description}")
@@ -93,8 +90,9 @@ def run(args, argv) -> int:
     options.out = out
     flag = getattr(args, "stop_flag", None)
     start = time.perf_counter()
-    rows = run_matrix(cases, options, lambda: make_executor(args.dask, args.jobs, announce=_say),
-                      progress=_say, stop=flag.event if flag is not None else None)
+    with _quiet_nodes(not getattr(args, "verbose", 0)):
+        rows = run_matrix(cases, options, lambda: make_executor(args.dask, args.jobs, announce=_say),
+                          progress=_say, stop=flag.event if flag is not None else None)
     meta = {"ecu": "production ECU (--real-ecu)" if args.real_ecu else "soft ECU", "argv": ["clutch-bench", *argv],
             "cases": len(cases), "host": platform.node(), "wall_s": round(time.perf_counter() - start, 1)}
     paths = write_outputs(out, rows, meta)
@@ -130,6 +128,21 @@ def fault_codes_of(cases, catalogue: dict | None) -> dict[str, int]:
             raise ConfigError(must_be(f"{mapping.path}: [fault_codes] {name}", "a fault case name or a PLANT_FAULT "
                                       "type (clutch-bench faults --list)", "an unknown fault", literal=True))
     return codes
+
+
+@contextlib.contextmanager
+def _quiet_nodes(quiet: bool):
+    """Every case's nodes warn about the fault they meet (the rows say it): their warnings off (not with -v)."""
+    loggers = [logging.getLogger(name) for name in ("soft_ecu", "plant_emulator", "bench.bench_node")]
+    levels = [lg.level for lg in loggers]
+    if quiet:
+        for lg in loggers:
+            lg.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
 
 
 def _say(text: str) -> None:
