@@ -167,13 +167,16 @@ def fault_codes(decoded, frames, mapping, raw: bool) -> tuple[np.ndarray, list]:
         if (f.arbitration_id, bool(getattr(f, "is_extended", False))) != key or len(f.data) != message.length:
             continue
         try:
-            decoded_raw = message.decode(f.data, decode_choices=False, scaling=False)
+            decoded_raw = message.decode(f.data, decode_choices=False)
         except Exception:  # a page without the signal, a malformed frame: not a reading of the code
             continue
         if binding.signal in decoded_raw:
             t.append(f.t)
             values.append(int(decoded_raw[binding.signal]))
-    return np.asarray(t), values
+    from hil_common.enums import FaultCode
+
+    none = (binding.to_ecu or {}).get(int(FaultCode.NONE), 0)  # the ECU's own "no fault" value
+    return np.asarray(t), ["NONE" if v == none else v for v in values]
 
 
 def _detection(codes, at: float, injected: bool) -> tuple[str | None, str | int | None, float | None]:

@@ -85,7 +85,8 @@ def run_case(arg: dict) -> dict:
 
         t = truth_of(decode_frames(frames, mapping=scenario.mapping))
         trace = (t.t.tolist(), t.x.tolist())
-    return {"row": verdict.row(), "trace": trace, "wall_s": time.perf_counter() - start}
+    wall = time.perf_counter() - start
+    return {"row": {**verdict.row(), "wall_s": f"{wall:.1f}"}, "trace": trace, "wall_s": wall}
 
 
 def _error_row(case: FaultCase, error: str) -> dict:

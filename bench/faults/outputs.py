@@ -16,7 +16,7 @@ from hil_common.errors import OutputError
 CSV_NAME, MD_NAME, JUNIT_NAME, JSON_NAME = "faults.csv", "faults.md", "faults.junit.xml", "faults.json"
 COLUMNS = ("fault", "group", "description", "at_s", "duration_s", "expected", "detected", "t_detect_ms",
            "deadline_ms", "reaction", "limits", "degradation_rms_mm", "degradation_max_mm", "run_status", "verdict",
-           "reasons", "expectation_source", "run_dir")
+           "reasons", "expectation_source", "run_dir", "wall_s")
 MD_COLUMNS = (("fault", "fault"), ("expected", "expected code"), ("detected", "detected code"),
               ("t_detect_ms", "detection [ms]"), ("deadline_ms", "deadline [ms]"), ("reaction", "reaction"),
               ("limits", "plant limits"), ("degradation_rms_mm", "deviation rms [mm]"), ("verdict", "verdict"))
@@ -86,7 +86,8 @@ def junit_xml(rows: list[dict], meta: dict) -> bytes:
     suite = ET.Element("testsuite", name="clutch-bench.faults", tests=str(len(rows)), failures=str(n[FAIL]),
                        errors=str(n[ERROR]), skipped=str(n[NOT_OBSERVABLE]))
     for r in rows:
-        case = ET.SubElement(suite, "testcase", classname=f"faults.{r['group']}", name=r["fault"])
+        case = ET.SubElement(suite, "testcase", classname=f"faults.{r['group']}", name=r["fault"],
+                             time=str(r.get("wall_s") or 0))
         summary = (f"expected {r['expected'] or '-'}, detected {r['detected'] or '-'} after "
                    f"{r['t_detect_ms'] or '-'} ms (deadline {r['deadline_ms'] or '-'} ms); reaction {r['reaction']}; "
                    f"{r['limits']}")

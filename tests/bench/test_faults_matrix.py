@@ -152,3 +152,21 @@ def test_real_ecu_expectations_come_from_the_fault_codes():
     got = real_ecu(case, scenario, {"SUPPLY_STEP": 0x21})
     assert got.code_value == 0x21 and got.deadline_s == soft_ecu(case, scenario).deadline_s
     assert real_ecu(case, scenario, {}).code is None  # not listed: not observable for that ECU
+
+
+def test_a_production_ecus_codes_are_read_as_its_signal_values():
+    from bench.faults.judge import _detection, fault_codes
+    from bench.metrics import decode_frames
+    from bench.recorder import Frame
+    from hil_common.enums import FaultCode
+    from hil_common.mapping import project_mapping
+
+    mapping = project_mapping()
+    encoder = mapping.encoder("ECU_STATUS")
+    fid = mapping.messages["ECU_STATUS"].frame_id
+    base = {"ecu_state": 1, "position_ref": 0.0, "pressure_ref": 0.0, "status_request_id": 1, "valve_saturated": 0}
+    frames = [Frame(k * 1e-3, fid, encoder.encode({**base, "fault_code": FaultCode.SENSOR_TIMEOUT if k >= 3 else 0}))
+              for k in range(6)]
+    t, codes = fault_codes(decode_frames(frames, mapping=mapping), frames, mapping, raw=True)
+    assert codes == ["NONE"] * 3 + [int(FaultCode.SENSOR_TIMEOUT)] * 3
+    assert _detection((t, codes), 0.001, True) == (None, int(FaultCode.SENSOR_TIMEOUT), pytest.approx(0.002))
