@@ -38,6 +38,7 @@ SHIFT_T = 0.5  #: s, the shift of every case
 LEAD_IN = 0.05  #: s
 AT = 0.15  #: s, default injection: during the opening (request at LEAD_IN, opening over 0.45 T)
 DURATION = 0.2  #: s, default duration
+LATENT_AT, LATENT_DURATION = 0.02, 0.4  #: s, a latent fault: on before the shift, through its opening
 DWELL = 0.25  #: s after the shift
 ECU_TS = 0.002  #: s, the soft ECU's sampling time in every case
 BITRATE = 1_000_000  #: bit/s of the wire model for the cases that need it (the run's traffic loads it ~60 %)
@@ -62,6 +63,8 @@ class FaultCase:
         bus_timing: run with the wire model (``--bus-timing`` at :data:`BITRATE`).
         condition_s: from the injection until the fault's condition is on the wire (a drift grows); the
             detection deadline counts from then.
+        latent: the fault stays latent while the clutch holds (soft_ecu.diagnostics.LATENT): it is
+            injected before the shift (:data:`LATENT_AT`), whose request starts its deadline.
         status_starved: the fault also keeps the ECU's status off the bus (a babbler): the code can
             only be read once the fault ends, so its deadline runs from the fault's end.
     """
@@ -78,6 +81,7 @@ class FaultCase:
     bus_timing: bool = False
     status_starved: bool = False
     condition_s: float = 0.0  #: from the injection until the fault's condition is on the wire [s]
+    latent: bool = False  #: the fault shows only when a shift moves the clutch (soft_ecu.diagnostics.LATENT)
 
     @property
     def observable(self) -> bool:
@@ -105,14 +109,14 @@ class FaultCase:
         return {"name": self.name, "group": self.group, "description": self.description, "fault": self.fault,
                 "bus_fault": self.bus_fault, "expect": self.expect, "unobservable": self.unobservable,
                 "at": self.at, "duration": self.duration, "bus_timing": self.bus_timing,
-                "status_starved": self.status_starved, "condition_s": self.condition_s}
+                "status_starved": self.status_starved, "condition_s": self.condition_s, "latent": self.latent}
 
     @classmethod
     def from_dict(cls, data: dict) -> "FaultCase":
         return cls(data["name"], data["group"], data["description"], data.get("fault"), data.get("bus_fault"),
                    data.get("expect"), data.get("unobservable", ""), data["at"], data["duration"],
                    data.get("bus_timing", False), data.get("status_starved", False),
-                   data.get("condition_s", 0.0))
+                   data.get("condition_s", 0.0), data.get("latent", False))
 
 
 def _bus(name: str, description: str, table: dict, expect: str | None, unobservable: str = "", **more) -> FaultCase:
@@ -157,10 +161,9 @@ def bus_cases() -> list[FaultCase]:
              {"kind": "silent", "node": "PLANT"}, "SENSOR_TIMEOUT"),
         _bus("valve_command.drop_all", "every VALVE_COMMAND frame lost",
              {"kind": "drop", "message": c}, "CURRENT_MISMATCH", condition_s=command_timeout),
-        _bus("valve_command.bad_crc", "every VALVE_COMMAND frame with a wrong E2E CRC",
-             {"kind": "bad_crc", "message": c}, None,
-             "the plant's driver holds the last valid command, as for COMMAND_IGNORED (soft_ecu.diagnostics."
-             "UNOBSERVABLE): the ECU has no readback of its command"),
+        _bus("valve_command.bad_crc", "every VALVE_COMMAND frame with a wrong E2E CRC: the plant's driver holds "
+             "the last valid command, a latent fault like COMMAND_IGNORED", {"kind": "bad_crc", "message": c},
+             "CURRENT_MISMATCH", latent=True, at=LATENT_AT, duration=LATENT_DURATION),
         _bus("ecu.silent", "the ECU falls silent", {"kind": "silent", "node": "ECU"}, "CURRENT_MISMATCH",
              status_starved=True),
         _bus("babble", "a babbling node floods the bus with identifier 0x000 (1 Mbit/s wire model)",
@@ -179,17 +182,31 @@ MAGNITUDES: dict[str, dict] = {
     "SENSOR_STUCK:VALVE_CURRENT": {"value": 3.0},
     "SENSOR_OFFSET:POSITION": {"value": 2e-3}, "POSITION_OFFSET": {"value": 2e-3},
     "SENSOR_OFFSET:CHAMBER_PRESSURE": {"value": 1.0e6}, "SENSOR_GAIN:CHAMBER_PRESSURE": {"value": 0.6},
-    "SENSOR_DRIFT:POSITION": {"rate": 0.1},
+    "SENSOR_DRIFT:POSITION": {"rate": 0.1}, "SENSOR_DRIFT:CHAMBER_PRESSURE": {"rate": 2e7},
     "SENSOR_OFFSET:VALVE_CURRENT": {"value": 0.5},
     "LINE_BLOCKED": {"value": 1e-6}, "SPOOL_STUCK": {"value": 1.0e-3},
     "COIL_SHORT": {"value": 0.2}, "AIR_IN_LINE": {"value": 5e7}, "CHAMBER_LEAK": {"value": 5e-7},
     "COIL_TURN_SHORT": {"value": 0.3}, "SENSOR_NOISE": {"value": 5e-6, "seed": 1},
 }
 #: faults whose condition is on the wire only some time after the injection (a drift's reading grows):
-#: the diagnostics' deadlines count from then. A drift of 0.1 m/s is 3 mm after 30 ms, beyond the
-#: spring band's width anywhere on the travel (MODEL.md 3.4: 1.4 kN of hysteresis at most, a slope
-#: of 0.1..0.4 kN/mm); a ramp's crossing is computed from the supply (bench.faults.expect).
+#: the diagnostics' deadlines count from then. A position drift of 0.1 m/s is 3 mm after 30 ms, well
+#: beyond the spring band anywhere on the travel (the spring's table, MODEL.md 3.4, is not monotonic,
+#: so no closed form: the figure is the case's statement); a pressure drift and a ramp's crossing are
+#: computed (:func:`condition_s`, bench.faults.expect).
 CONDITION_S = {"SENSOR_DRIFT:POSITION": 0.03}
+
+
+def condition_s(key: str, table: dict) -> float:
+    """From the injection until the fault's condition is on the wire [s] (0: at once)."""
+    if key == "SENSOR_DRIFT:CHAMBER_PRESSURE":
+        from plant_emulator.config import PlantConfig
+        from soft_ecu.design_model import DesignModel
+        from soft_ecu.diagnostics import SPRING_MARGIN_N
+
+        design = DesignModel.from_plant_config(PlantConfig.from_preset("short-rigid"))
+        band = max(a - b for a, b in zip(design.f0_table[1], design.fc_table[1])) + SPRING_MARGIN_N
+        return band / design.A / abs(table["rate"])  # the reading's drift takes A p2 across the whole band
+    return CONDITION_S.get(key, 0.0)
 #: the channel of a sensor kind that the diagnostics table names without one (SENSOR_NOISE)
 DEFAULT_CHANNEL = {"SENSOR_NOISE": "POSITION"}
 
@@ -202,7 +219,7 @@ def plant_cases() -> list[FaultCase]:
     (:data:`MAGNITUDES`). A fault the scenario's [[fault]] cannot inject is left out.
     """
     from bench.scenario import FAULT_TYPES
-    from soft_ecu.diagnostics import DIAGNOSTICS, UNOBSERVABLE
+    from soft_ecu.diagnostics import DIAGNOSTICS, LATENT, UNOBSERVABLE
 
     keyed: dict[str, tuple[str | None, str]] = {}
     for diag in DIAGNOSTICS.values():
@@ -221,8 +238,10 @@ def plant_cases() -> list[FaultCase]:
         name = f"plant.{channel.lower() + '.' if channel else ''}{kind.lower()}"
         size = ", ".join(f"{k} {v:g}" for k, v in MAGNITUDES.get(key, {}).items() if k != "seed")
         text = f"{kind}{' on ' + channel if channel else ''}{' (' + size + ')' if size else ''}"
+        latent = key in LATENT
+        timing = {"at": LATENT_AT, "duration": LATENT_DURATION} if latent else {}
         out.append(FaultCase(name, "sensor" if sensor else "plant", text, fault=table, expect=code,
-                             unobservable=why, condition_s=CONDITION_S.get(key, 0.0)))
+                             unobservable=why, condition_s=condition_s(key, table), latent=latent, **timing))
     return out
 
 

@@ -4,7 +4,8 @@ For the soft ECU everything comes from its diagnostics table (:data:`soft_ecu.di
 the case's code names a row, whose deadline and reaction the case is judged against. The deadline
 counts from the instant the fault's condition is on the wire (the table's rule): the injection, or
 ``FaultCase.condition_s`` later (a drift), or for a supply ramp when the supply crosses
-SUPPLY_LOW_PA; a case whose fault also starves the ECU's status off the bus (a babbler) can only
+SUPPLY_LOW_PA, or for a latent fault (``soft_ecu.diagnostics.LATENT``) the next shift's request plus
+LATENT_FRACTION of its shift time; a case whose fault also starves the ECU's status off the bus (a babbler) can only
 be read once the fault ends, so its deadline runs from the fault's end.
 
 With ``--real-ecu`` the expected code is the ECU's own value from its mapping's ``[fault_codes]``
@@ -21,9 +22,13 @@ from bench.faults.judge import Expectation
 
 def condition_delay_s(case: FaultCase, scenario) -> float:
     """From the injection until the fault's condition is on the wire [s]."""
-    from soft_ecu.diagnostics import SUPPLY_LOW_PA
+    from soft_ecu.diagnostics import LATENT_FRACTION, SUPPLY_LOW_PA
 
     delay = case.condition_s
+    if case.latent:  # from the next shift's request plus the reference's first movement
+        shift = next((s for s in scenario.shifts if s.t_request >= case.at - 1e-9), None)
+        if shift is not None:
+            delay = max(delay, shift.t_request - case.at + LATENT_FRACTION * shift.T)
     if case.status_starved:
         delay = max(delay, case.duration)
     for f in scenario.faults:

@@ -7,7 +7,8 @@ Per case (:func:`judge`):
 * **code**: the reported code against the expected one (the bench's name; with ``--real-ecu`` the
   ECU's own value from the mapping's ``[fault_codes]``).
 * **reaction** (:data:`REACTIONS`, the diagnostics table's): from detection plus :data:`REACTION_S`
-  on, DRIVER_OFF: the valve driver off (PLANT_STATUS.DriverState not ON); CONTROLLED_CLOSE and
+  on, DRIVER_OFF: the valve driver commanded off (VALVE_COMMAND.DriverEnable; PLANT_STATUS.DriverState
+  for a catalogue without it); CONTROLLED_CLOSE and
   DEGRADED: the driver kept on (the ECU keeps control). DRIVER_OFF and CONTROLLED_CLOSE: the clutch
   does not open further (x at most :data:`OPENING_TOLERANCE_M` above its value at detection) and
   is closed (x <= :data:`CLOSED_M`) by the end of the run.
@@ -247,7 +248,7 @@ def reaction(decoded, truth: Trace, t_detect: float, kind: str) -> tuple[str, bo
     driver = "driver ?" if total is None else ("driver off" if not on else
                                                 "driver on" if on == total else f"driver on in {on} of {total}")
     if total is None or total == 0:
-        problems.append("no PLANT_STATUS after the reaction was due")
+        problems.append("no driver state (VALVE_COMMAND or PLANT_STATUS) after the reaction was due")
     elif kind == "DRIVER_OFF" and on:
         problems.append(f"{driver} (expected off)")
     elif kind != "DRIVER_OFF" and on < total:
@@ -266,9 +267,18 @@ def reaction(decoded, truth: Trace, t_detect: float, kind: str) -> tuple[str, bo
 
 
 def _driver_on(decoded, due: float) -> tuple[int, int | None]:
-    """PLANT_STATUS frames from ``due`` on with the valve driver ON, and how many there are (None: no status)."""
-    from hil_common.enums import DriverState
+    """Frames from ``due`` on with the valve driver enabled, and how many there are (None: nothing to read).
 
+    The ECU's own command (VALVE_COMMAND's driver enable) when its catalogue carries it: the reaction
+    is what the ECU commands (a plant that ignores commands ignores the driver-off one too); else the
+    plant's PLANT_STATUS.DriverState.
+    """
+    from hil_common.enums import DriverEnable, DriverState
+
+    commanded = decoded.quantity("driver_enable")
+    if commanded is not None:
+        after = commanded[1][commanded[0] >= due]
+        return int(np.sum(after == DriverEnable.ON)), int(after.size)
     status = decoded.get("PLANT_STATUS")
     if status is None or "DriverState" not in status.values:
         return 0, None
