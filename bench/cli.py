@@ -2,7 +2,7 @@
 
 Subcommands: ``run`` a scenario, run only the ``plant`` emulator or only the soft ``ecu`` on a
 bus, rebuild the ``report`` of a finished run, list the ``dbc`` with its bus load, ``sweep`` a
-design space.
+design space, run the ``faults`` matrix.
 
 Errors are one line naming the bad input and what was expected, with the exit statuses of
 :data:`bench.commands.common.EXIT_TABLE` (also in ``--help``); ``--debug`` shows tracebacks.
@@ -31,7 +31,7 @@ class _Parser(argparse.ArgumentParser):
 #: the module (in ``bench.commands``) that defines each subcommand: a command line naming one
 #: imports that module only (the others cost start-up time a run does not need)
 COMMAND_MODULES = {"run": "run_cmd", "plant": "node_cmds", "ecu": "node_cmds", "report": "report_cmd",
-                   "export": "export_cmd", "dbc": "dbc_cmd", "sweep": "sweep_cmd"}
+                   "export": "export_cmd", "dbc": "dbc_cmd", "sweep": "sweep_cmd", "faults": "faults_cmd"}
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -75,7 +75,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 
 #: commands that check the stop flag themselves and end with their own status; the others finish
 #: what they are writing (nothing is left half-written) and then end with the signal's status
-SELF_STOPPING = ("run", "plant", "ecu", "sweep")
+SELF_STOPPING = ("run", "plant", "ecu", "sweep", "faults")
 
 
 def main(argv: list[str] | None = None) -> int:
