@@ -88,6 +88,7 @@ VELOCITY_TAU_S = 4e-3  #: low-pass of the position difference (velocity estimate
 PLAUSIBILITY_S = 0.02  #: the spring residual out of band this long trips
 TRACKING_PA = 1.5e6  #: |p2 - p2*| beyond this ...
 TRACKING_S = 0.1  #: ... this long trips PRESSURE_TRACKING (fault-free runs hold 1.07 MPa for 80 ms at most)
+TRACKING_BUILD_UP_S = 0.03  #: a spool jammed open takes up to this long to drive p2 beyond TRACKING_PA
 CURRENT_ERROR_A = 0.3  #: |i - i*| (both low-passed) beyond this ...
 CURRENT_S = 0.02  #: ... this long trips CURRENT_MISMATCH
 CURRENT_TAU_S = 3e-3  #: low-pass of the current error (the driver's loop settles in about 1.5 ms, 4.3)
@@ -134,7 +135,7 @@ DIAGNOSTICS: dict[str, Diagnostic] = {d.code: d for d in (
                ("SENSOR_OFFSET:CHAMBER_PRESSURE", "SENSOR_GAIN:CHAMBER_PRESSURE", "SENSOR_DRIFT:CHAMBER_PRESSURE",
                 "SENSOR_DRIFT:POSITION", "SENSOR_STUCK_LAST:POSITION", "SENSOR_STUCK_LAST:CHAMBER_PRESSURE")),
     Diagnostic("PRESSURE_TRACKING", f"abs(p2 - p2*) above {TRACKING_PA:g} Pa for {TRACKING_S:g} s (the chamber "
-               "does not follow the command)", TRACKING_S + 0.01, Reaction.DRIVER_OFF,
+               "does not follow the command)", TRACKING_BUILD_UP_S + TRACKING_S + 0.01, Reaction.DRIVER_OFF,
                True, _DRIVER_OFF_RECOVERY, ("SPOOL_STUCK", "LINE_BLOCKED", "SPOOL_STUCK_HERE", "COIL_TURN_SHORT")),
     Diagnostic("CURRENT_MISMATCH", f"abs(i - i*) above {CURRENT_ERROR_A:g} A for {CURRENT_S:g} s with the driver "
                "enabled (the coil does not carry the demand)", CURRENT_S + 0.01, Reaction.DRIVER_OFF, True,

@@ -178,7 +178,7 @@ MAGNITUDES: dict[str, dict] = {
     "SUPPLY_RAMP": {"value": 1.5e6, "rate": 2e7},
     "SENSOR_STUCK:SUPPLY_PRESSURE": {"value": 2.0e6}, "SENSOR_OFFSET:SUPPLY_PRESSURE": {"value": 3.0e6},
     "SENSOR_GAIN:SUPPLY_PRESSURE": {"value": 0.6},
-    "SENSOR_STUCK:POSITION": {"value": 13e-3}, "SENSOR_STUCK:CHAMBER_PRESSURE": {"value": -0.48e6},
+    "SENSOR_STUCK:POSITION": {"value": -0.8e-3}, "SENSOR_STUCK:CHAMBER_PRESSURE": {"value": -0.48e6},
     "SENSOR_STUCK:VALVE_CURRENT": {"value": 3.0},
     "SENSOR_OFFSET:POSITION": {"value": 2e-3}, "POSITION_OFFSET": {"value": 2e-3},
     "SENSOR_OFFSET:CHAMBER_PRESSURE": {"value": 1.0e6}, "SENSOR_GAIN:CHAMBER_PRESSURE": {"value": 0.6},
@@ -194,6 +194,10 @@ MAGNITUDES: dict[str, dict] = {
 #: so no closed form: the figure is the case's statement); a pressure drift and a ramp's crossing are
 #: computed (:func:`condition_s`, bench.faults.expect).
 CONDITION_S = {"SENSOR_DRIFT:POSITION": 0.03}
+#: faults injected at another time than :data:`AT`: a position reading stuck below the travel while
+#: the clutch is engaged (x = 0; a reading stuck far from where the clutch is jumps, and trips
+#: POSITION_RATE first)
+AT_OF = {"SENSOR_STUCK:POSITION": 0.02}
 
 
 def condition_s(key: str, table: dict) -> float:
@@ -239,7 +243,8 @@ def plant_cases() -> list[FaultCase]:
         size = ", ".join(f"{k} {v:g}" for k, v in MAGNITUDES.get(key, {}).items() if k != "seed")
         text = f"{kind}{' on ' + channel if channel else ''}{' (' + size + ')' if size else ''}"
         latent = key in LATENT
-        timing = {"at": LATENT_AT, "duration": LATENT_DURATION} if latent else {}
+        timing = {"at": LATENT_AT, "duration": LATENT_DURATION} if latent else (
+            {"at": AT_OF[key]} if key in AT_OF else {})
         out.append(FaultCase(name, "sensor" if sensor else "plant", text, fault=table, expect=code,
                              unobservable=why, condition_s=condition_s(key, table), latent=latent, **timing))
     return out

@@ -130,7 +130,8 @@ def judge(case: FaultCase, expect: Expectation, frames, scenario, status: str, e
             elif t_detect > expect.deadline_s + 1e-9:
                 reasons.append(f"detected after {t_detect * 1e3:.1f} ms, deadline {expect.deadline_s * 1e3:.1f} ms")
             if expect.reaction is not None:
-                reaction_text, reaction_ok = reaction(decoded, truth, case.at + t_detect, expect.reaction)
+                reaction_text, reaction_ok = reaction(decoded, truth, case.at + t_detect, expect.reaction,
+                                                      defeated=REACTION_DEFEATED.get((case.fault or {}).get("type")))
                 if not reaction_ok:
                     reasons.append(f"reaction: {reaction_text}")
     elif detected is not None:
@@ -231,8 +232,17 @@ def limits(decoded, scenario) -> tuple[str, bool]:
     return ", ".join(parts), ok
 
 
-def reaction(decoded, truth: Trace, t_detect: float, kind: str) -> tuple[str, bool]:
+#: plant faults that defeat the actuator itself: the ECU's reaction (its driver state) is judged,
+#: the clutch's motion after it is reported but cannot be the ECU's to stop
+REACTION_DEFEATED = {"SPOOL_STUCK": "the spool is jammed open: with the driver off the valve still feeds the "
+                                    "chamber through its orifice (docs/model.md 2.4), so no reaction of the ECU can stop the motion"}
+
+
+def reaction(decoded, truth: Trace, t_detect: float, kind: str, defeated: str | None = None) -> tuple[str, bool]:
     """The reaction after detection at ``t_detect`` (absolute time), and whether it is the one expected.
+
+    ``defeated``: why the fault itself keeps the clutch moving (:data:`REACTION_DEFEATED`); then
+    only the driver state is judged and the motion is reported.
 
     DRIVER_OFF: the driver off from REACTION_S after detection, the clutch not opening further and
     closed by the end. CONTROLLED_CLOSE: the driver kept on, the clutch not opening further and closed
@@ -259,10 +269,15 @@ def reaction(decoded, truth: Trace, t_detect: float, kind: str) -> tuple[str, bo
     text = f"{kind}: {driver}, x {x_at * 1e3:.2f} -> {x_end * 1e3:.2f} mm"
     if kind != "DEGRADED":
         rise = float(np.max(later) - x_at) if later.size else 0.0
+        moved = []
         if rise > OPENING_TOLERANCE_M:
-            problems.append(f"the clutch opened {rise * 1e3:.2f} mm more after the reaction was due")
+            moved.append(f"the clutch opened {rise * 1e3:.2f} mm more after the reaction was due")
         if x_end > CLOSED_M:
-            problems.append(f"not closed at the end (x = {x_end * 1e3:.2f} mm)")
+            moved.append(f"not closed at the end (x = {x_end * 1e3:.2f} mm)")
+        if defeated and moved:
+            text += f" ({'; '.join(moved)}: not judged, {defeated})"
+        else:
+            problems += moved
     return ("; ".join([text] + problems) if problems else text), not problems
 
 

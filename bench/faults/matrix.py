@@ -57,16 +57,17 @@ def run_case(arg: dict) -> dict:
         data["catalogue"] = dict(arg["catalogue"])
     start = time.perf_counter()
     scenario = scenarios.from_dict(data, f"<fault case {case.name}>")
+    frames: list = []  #: every logged frame of the run, in order (the recorder's sink)
     if arg.get("real_ecu"):
         settings = BusSettings(dict(arg["bus"]), source="command line")
-        options = RunOptions(clock="realtime", logs_dir=Path(arg["runs"]), real_ecu=True)
+        options = RunOptions(clock="realtime", logs_dir=Path(arg["runs"]), real_ecu=True, frame_sinks=(frames.append,))
         expect = expectations.real_ecu(case, scenario, arg.get("fault_codes") or {})
     else:
         settings = embedded_settings()
         if case.bus_timing:
             settings.config["bitrate"] = BITRATE
         options = RunOptions(clock="lockstep", logs_dir=Path(arg["runs"]), log_epoch=LOG_EPOCH,
-                             bus_timing="ecu" if case.bus_timing else None)
+                             bus_timing="ecu" if case.bus_timing else None, frame_sinks=(frames.append,))
         expect = expectations.soft_ecu(case, scenario)
     baseline = Trace(np.asarray(arg["baseline"][0]), np.asarray(arg["baseline"][1])) if arg.get("baseline") else None
     try:
@@ -75,7 +76,6 @@ def run_case(arg: dict) -> dict:
     except BenchError as exc:
         row = _error_row(case, f"{type(exc).__name__}: {exc}")
         return {"row": row, "trace": None, "wall_s": time.perf_counter() - start}
-    frames = orchestrator.recorder.frames
     verdict = judge(case, expect, frames, scenario, result.status, result.error, str(result.run_dir), baseline,
                     raw_codes=bool(arg.get("real_ecu")))
     trace = None
