@@ -1,12 +1,14 @@
 """Progress display of a run: the rich live dashboard on a terminal, plain lines otherwise.
 
 The dashboard is split the way cantools' monitor is: :func:`collect` copies what the bench
-exposes (``BenchNode.snapshot()``, ``monitor_snapshots()``, realtime runner stats) into a
-:class:`DashboardData`, and :func:`render` is a pure function of that copy, so tests render
-it into a capture console without a thread or a terminal. :class:`LiveDashboard` drives a
-``rich.live.Live(auto_refresh=False)`` from ``update(orchestrator)``: the orchestrator calls it
-from the thread that owns the run (lockstep: the main thread; realtime: its watcher thread),
-so no background refresh thread races the snapshots; refreshes are throttled to ``refresh_hz``.
+exposes (``BenchNode.snapshot()``, ``monitor_snapshots()``, the realtime loop's per-node figures)
+into a :class:`DashboardData`, and :func:`render` is a pure function of that copy, so tests render
+it into a capture console without a thread or a terminal. :class:`LiveDashboard` is called with
+``update(orchestrator)`` from the thread that owns the run (lockstep: between ticks; realtime: in
+the loop's slack, as one of its measured housekeeping tasks), at most ``refresh_hz`` times a
+second. On a real terminal the copy goes to a renderer process (:mod:`bench.dashboard_process`),
+so the run's thread pays for the copy and a non-blocking send, never for the drawing; elsewhere (a
+capture console) it draws in the run's thread.
 
 "So far" figures are partial: per shift, the rms and max of x - x* over the live trace points
 seen up to now (1 kHz samples of PLANT_TRUTH_1 with the held ECU_STATUS x*), compared with
@@ -18,8 +20,8 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import sys
-import threading
 import time
 from dataclasses import dataclass, field
 
@@ -224,6 +226,24 @@ def messages_table(monitors: dict, title: str | None = None) -> Table:
     return table
 
 
+def realtime_table(nodes: dict, title: str | None = None) -> Table:
+    """Per node on the realtime loop: steps, overruns, lateness p50/p99/max and compute p99 so far."""
+    table = Table(box=None, padding=(0, 1, 0, 0), show_edge=False, pad_edge=False, title=title,
+                  title_justify="left", title_style="bold")
+    for name, justify in (("node", "left"), ("steps", "right"), ("overruns", "right"), ("late p50 ms", "right"),
+                          ("p99 ms", "right"), ("max ms", "right"), ("compute p99 ms", "right")):
+        table.add_column(name, justify=justify, no_wrap=True)
+    for name, s in nodes.items():
+        over = s.get("overruns", 0)
+        period = s.get("period_s") or math.inf
+        p99 = s.get("lateness_p99_s")
+        table.add_row(name, str(s.get("steps", 0)), Text(str(over), style="red" if over else ""),
+                      _fmt_ms(s.get("lateness_p50_s")),
+                      Text(_fmt_ms(p99), style="red" if p99 is not None and p99 > period else ""),
+                      _fmt_ms(s.get("max_lateness_s")), _fmt_ms(s.get("compute_p99_s")))
+    return table
+
+
 def bus_load(monitors: dict, bits: dict, bitrate: int) -> float:
     """Fraction of the bus used by the observed frames (their measured rates, worst-case stuffing)."""
     return sum(m.rate_hz * bits.get(name, 0) for name, m in monitors.items()) / bitrate
@@ -278,10 +298,8 @@ def render(data: DashboardData | None, width: int = 80) -> RenderableType:
         head.append(f" fault {_ECU_FAULTS.get(v.fault_code, v.fault_code)}", style="bold red")
     load = bus_load(data.monitors, data.frame_bits, data.bitrate)
     info = Text(f"bus {data.bus}  load {load * 100:.1f} % of {data.bitrate / 1e3:g} kbit/s (worst case)")
-    if data.clock == "realtime":
-        over = sum(s.get("overruns", 0) for s in data.realtime.values())
-        late = max((s.get("max_lateness_s", 0.0) for s in data.realtime.values()), default=0.0)
-        info.append(f"  overruns {over} late {late * 1e3:.1f} ms", style="red" if over else "")
+    if data.clock == "realtime" and not data.realtime:
+        info.append("  realtime loop: not started")
     tr = data.history if data.history.get("t") else data.view.trace
     ts = tr.get("t", [])
     if data.history.get("t"):
@@ -298,18 +316,33 @@ def render(data: DashboardData | None, width: int = 80) -> RenderableType:
     pres = _plot_block("chamber pressure [MPa]", [("p2", v.p2, "cyan"), ("p2*", v.p2_ref, "yellow")],
                        [(ts, tr.get("p2_ref", []), "yellow"), (ts, tr.get("p2", []), "cyan")], width, 2,
                        t_range, (0.0, p_hi), MPA, "MPa")
-    return Group(head, _shift_line(data), _so_far_line(data), info, *pos, *pres, messages_table(data.monitors))
+    loop = [realtime_table(data.realtime)] if data.clock == "realtime" and data.realtime else []
+    return Group(head, _shift_line(data), _so_far_line(data), info, *pos, *pres, *loop, messages_table(data.monitors))
 
 
 # -- run display -------------------------------------------------------------------------
 class LiveDashboard:
-    """``rich.live.Live`` refreshed from ``update(orchestrator)``; summary table at the end."""
+    """``rich.live.Live`` fed from ``update(orchestrator)``; the summary table at the end.
 
-    def __init__(self, scenario, settings, console: Console | None = None, refresh_hz: float = 8.0):
+    Args:
+        scenario: the run's scenario.
+        settings: the run's bus (unused; the same signature as :class:`PlainProgress`).
+        console: where to draw.
+        refresh_hz: snapshots per second at most.
+        renderer: "process" (draw in :mod:`bench.dashboard_process`), "thread" (draw in the
+            caller's thread), or "auto": a process when the console writes to a real terminal.
+    """
+
+    def __init__(self, scenario, settings, console: Console | None = None, refresh_hz: float = 8.0,
+                 renderer: str = "auto"):
+        if renderer not in ("auto", "process", "thread"):
+            raise ValueError(f"renderer must be 'auto', 'process' or 'thread', got {renderer!r}")
         self.scenario = scenario
         self.console = console or Console()
         self.refresh_s = 1.0 / refresh_hz
         self.running = RunningFigures(scenario.shifts, scenario.duration)
+        self.renderer = renderer if renderer != "auto" else ("process" if _own_terminal(self.console) else "thread")
+        self.process = None  #: the bench.dashboard_process.RenderProcess, while the run lasts
         self._bits: dict | None = None
         self._last = -math.inf
         self._data: DashboardData | None = None
@@ -319,6 +352,18 @@ class LiveDashboard:
         return render(self._data, self.console.width)
 
     def __enter__(self):
+        if self.renderer == "process":
+            from bench.dashboard_process import RendererUnavailable, RenderProcess
+
+            try:
+                self.process = RenderProcess(stderr=self.console.stderr)
+            except RendererUnavailable as exc:
+                logging.getLogger(__name__).warning("%s: drawing in the run's thread instead (a realtime run's "
+                                                    "deadlines pay for it)", exc)
+                self.renderer = "thread"
+            else:
+                self.process.redirect_output()
+                return self
         from rich.live import Live
 
         self._live = Live(self, console=self.console, auto_refresh=False, transient=True,
@@ -332,6 +377,12 @@ class LiveDashboard:
         return self
 
     def __exit__(self, *exc):
+        if self.process is not None:
+            self.process.close()
+            summary = self.process.summary()
+            if summary["dropped"]:
+                logging.getLogger(__name__).info("dashboard: %d of %d snapshots dropped (the renderer was behind)",
+                                                 summary["dropped"], summary["dropped"] + summary["sent"])
         if self._live is not None:
             self._live.stop()
         for handler, stream in getattr(self, "_handlers", []):
@@ -339,18 +390,34 @@ class LiveDashboard:
         return False
 
     def update(self, orchestrator) -> None:
-        if self._bits is None and orchestrator.bench is not None:
+        """Copy a snapshot (every call: the so-far figures see every trace point) and hand it to the
+        renderer at most ``refresh_hz`` times a second."""
+        if orchestrator.bench is None:
+            return
+        if self._bits is None:
             self._bits = frame_bits(orchestrator.codec)
         data = collect(orchestrator, self.running, self._bits)
         now = time.monotonic()
-        if data is None or now - self._last < self.refresh_s:
+        if now - self._last < self.refresh_s:
             return
         self._last, self._data = now, data
-        if self._live is not None:
+        if self.process is not None:
+            self.process.send("data", data)
+        elif self._live is not None:
             self._live.refresh()
 
     def final(self, result) -> None:
         print_summary(self.console, result)
+
+
+def _own_terminal(console: Console) -> bool:
+    """The console writes to a real terminal (one a renderer process can draw on too)."""
+    if not console.is_terminal or console.is_dumb_terminal:
+        return False
+    try:
+        return os.isatty(console.file.fileno())
+    except (AttributeError, OSError, ValueError):
+        return False
 
 
 class PlainProgress:
@@ -415,98 +482,3 @@ def make_progress(scenario, settings, enabled: bool = True, console: Console | N
     if enabled and console.is_terminal and not console.is_dumb_terminal:
         return LiveDashboard(scenario, settings, console)
     return PlainProgress(scenario, settings, console)
-
-
-# -- one node alone (clutch-bench plant / ecu) --------------------------------------------
-@dataclass(frozen=True)
-class NodeData:
-    """One frame of the single-node dashboard."""
-
-    name: str
-    t: float
-    duration: float | None
-    stats: dict
-    monitors: dict
-    trace: dict  #: t, x, p2 sampled by the dashboard (plant only; empty otherwise)
-    state: dict  #: label -> value text
-
-
-def collect_node(node, runner, trace: dict, duration: float | None) -> NodeData:
-    """Copy what the node dashboard shows (reads only; the node keeps running)."""
-    state = {}
-    sample = getattr(node, "sample", None)
-    if sample is not None:  # the plant: its true state
-        truth = sample.truth
-        state = {"x": f"{truth.x * MM:.3f} mm", "p2": f"{truth.p2 * MPA:.2f} MPa", "i": f"{truth.i:.3f} A",
-                 "demand": f"{getattr(node, 'demand', 0.0):.3f} A",
-                 "driver": _DRIVER.get(getattr(node, "driver_state", 1), "?"),
-                 "fault": str(getattr(node, "fault", 0)),
-                 "cmd timeouts": str(getattr(node, "command_timeouts", 0))}
-    t = runner.now_ns() * 1e-9 if runner._t0 is not None else 0.0
-    return NodeData(node.NAME, t, duration, runner.stats.live(), node.monitor_snapshots(),
-                    {k: list(v) for k, v in trace.items()}, state)
-
-
-def render_node(data: NodeData, width: int = 80) -> RenderableType:
-    """The single-node dashboard (pure)."""
-    head = Text(f"clutch-bench {data.name.lower()}", style="bold")
-    head.append(f"  realtime  t={data.t:8.3f} s" + (f"/{data.duration:g} s" if data.duration else "  (Ctrl-C stops)"))
-    stats = data.stats
-    loop = Text(f"loop: {stats.get('steps', 0)} steps  overruns {stats.get('overruns', 0)}  "
-                f"max late {stats.get('max_lateness_s', 0.0) * 1e3:.2f} ms",
-                style="red" if stats.get("overruns") else "")
-    parts = [head, loop]
-    if data.state:
-        parts.append(Text("  ".join(f"{k} {v}" for k, v in data.state.items())))
-    ts = data.trace.get("t", [])
-    if ts:
-        t_range = (ts[0], max(ts[-1], ts[0] + 1e-3))
-        x_hi = max([8.5e-3, *data.trace["x"]])
-        parts += _plot_block(f"position [mm] (last {t_range[1] - t_range[0]:.1f} s)",
-                             [("x", data.trace["x"][-1], "cyan")], [(ts, data.trace["x"], "cyan")], width, 3,
-                             t_range, (0.0, x_hi), MM, "mm")
-    parts.append(messages_table(data.monitors, title="received"))
-    return Group(*parts)
-
-
-def node_dashboard(node, runner, stop, duration, options=None, console: Console | None = None) -> None:
-    """Run ``runner`` in a thread (with the bench PC ``options``) and show the node's dashboard until it ends."""
-    import collections
-
-    from rich.live import Live
-
-    console = console or Console()
-    trace = {k: collections.deque(maxlen=200) for k in ("t", "x", "p2")}
-    errors: list[BaseException] = []
-
-    def target():
-        from hil_common.realtime_os import RealtimeOptions, apply, restore
-
-        applied = apply(options or RealtimeOptions())
-        runner.rt_notes = applied.notes
-        try:
-            runner.run(stop, duration)
-        except BaseException as exc:  # re-raised on the main thread below
-            errors.append(exc)
-        finally:
-            restore(applied)
-
-    thread = threading.Thread(target=target, name=f"{node.NAME}-realtime", daemon=True)
-    thread.start()
-    try:
-        with Live(console=console, auto_refresh=False, transient=False) as live:
-            while thread.is_alive():
-                sample = getattr(node, "sample", None)
-                if sample is not None and runner._t0 is not None:
-                    trace["t"].append(runner.now_ns() * 1e-9)
-                    trace["x"].append(sample.truth.x)
-                    trace["p2"].append(sample.truth.p2)
-                live.update(render_node(collect_node(node, runner, trace, duration), console.width), refresh=True)
-                thread.join(0.1)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        stop.set()
-        thread.join(5)
-    if errors and not isinstance(errors[0], KeyboardInterrupt):
-        raise errors[0]

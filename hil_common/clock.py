@@ -65,13 +65,17 @@ class CycleTimes:
 
     Memory does not grow with the run: one counter per microsecond up to
     :data:`HISTOGRAM_LIMIT_NS` and one above it. A quantile is the upper edge of the microsecond in
-    which it falls (never below the true value), the maximum itself when that is smaller.
+    which it falls (never below the true value), the maximum itself when that is smaller. Counts
+    are also kept per block of 1024 bins, so that a quantile walks at most 64 blocks and one block's
+    bins (about 1100 steps, tens of microseconds), cheap enough for a live dashboard's snapshot.
     """
 
     _BINS = HISTOGRAM_LIMIT_NS // 1000
+    _BLOCK_BITS = 10
 
     def __init__(self) -> None:
         self.counts = [0] * (self._BINS + 1)
+        self.blocks = [0] * ((self._BINS >> self._BLOCK_BITS) + 1)
         self.n = 0
         self.total_ns = 0
         self.max_ns = 0
@@ -80,7 +84,10 @@ class CycleTimes:
         if ns < 0:
             ns = 0
         i = ns // 1000
-        self.counts[i if i < self._BINS else self._BINS] += 1
+        if i > self._BINS:
+            i = self._BINS
+        self.counts[i] += 1
+        self.blocks[i >> self._BLOCK_BITS] += 1
         self.n += 1
         self.total_ns += ns
         if ns > self.max_ns:
@@ -92,10 +99,15 @@ class CycleTimes:
             return None
         rank = max(1, int(-(-q * self.n // 1)))  # ceil(q * n)
         seen = 0
-        for i, c in enumerate(self.counts):
-            seen += c
-            if seen >= rank:
-                return self.max_ns if i == self._BINS else min((i + 1) * 1000, self.max_ns)
+        for b, in_block in enumerate(self.blocks):
+            if seen + in_block < rank:
+                seen += in_block
+                continue
+            first = b << self._BLOCK_BITS
+            for i in range(first, min(first + (1 << self._BLOCK_BITS), self._BINS + 1)):
+                seen += self.counts[i]
+                if seen >= rank:
+                    return self.max_ns if i == self._BINS else min((i + 1) * 1000, self.max_ns)
         return self.max_ns
 
     def histogram(self) -> dict[str, int]:
@@ -130,8 +142,14 @@ class RealtimeStats:
     compute: CycleTimes = field(default_factory=CycleTimes, repr=False)  #: duration of each step
 
     def live(self) -> dict:
-        """Plain figures for a dashboard (cheap: no quantile walk over the bins)."""
-        return {"steps": self.steps, "overruns": self.overruns, "max_lateness_s": self.max_lateness_s}
+        """Plain figures for a dashboard: counts, lateness p50/p99/max and compute p99 so far (seconds)."""
+        def s(ns):
+            return None if ns is None else ns * 1e-9
+
+        late, compute = self.lateness, self.compute
+        return {"steps": self.steps, "overruns": self.overruns, "max_lateness_s": self.max_lateness_s,
+                "period_s": self.period_s, "lateness_p50_s": s(late.quantile_ns(0.5)),
+                "lateness_p99_s": s(late.quantile_ns(0.99)), "compute_p99_s": s(compute.quantile_ns(0.99))}
 
     def summary(self) -> dict:
         """Everything, for metrics.json: counts, and the lateness and compute distributions."""

@@ -138,7 +138,7 @@ def _run_realtime(node, args, stop: threading.Event) -> RealtimeRunner:
             finally:
                 restore(applied)
             return runner
-        from bench.dashboard import node_dashboard
+        from bench.node_dashboard import node_dashboard
 
         node_dashboard(node, runner, stop, args.duration, options)
     return runner

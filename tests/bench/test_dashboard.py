@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 from rich.console import Console
 
-from bench import dashboard
+from bench import dashboard, node_dashboard
 from bench.orchestrator import Orchestrator, RunOptions
 from bench.scenario import from_dict
 from hil_common.bus import embedded_settings
@@ -102,12 +102,20 @@ def test_so_far_counts_finished_shifts(short_run):
 
 
 def test_realtime_overruns_are_shown():
+    nodes = {"BENCH": {"steps": 10, "overruns": 3, "max_lateness_s": 0.0042, "period_s": 0.001,
+                       "lateness_p50_s": 1e-4, "lateness_p99_s": 2.5e-3, "compute_p99_s": 3e-5},
+             "PLANT": {"steps": 12, "overruns": 0, "max_lateness_s": 0.0004, "period_s": 0.001,
+                       "lateness_p50_s": 5e-5, "lateness_p99_s": 2e-4, "compute_p99_s": 6e-5}}
     data = dashboard.DashboardData(
         scenario="s", clock="realtime", duration=1.0, view=_view(), monitors={"SENSOR_FRAME": _snap(timeouts=2)},
-        shifts=(), realtime={"BENCH": {"steps": 10, "overruns": 3, "max_lateness_s": 0.0042}})
+        shifts=(), realtime=nodes)
     text = rendered(dashboard.render(data))
     assert_fits(text)
-    assert "realtime" in text and "overruns 3" in text and "late 4.2 ms" in text
+    rows = {line.split()[0]: line.split() for line in text.splitlines() if line.split()[:1] in (["BENCH"], ["PLANT"])}
+    assert "realtime" in text and "overruns" in text and "late p50 ms" in text
+    # steps, overruns, lateness p50 / p99 / max, compute p99 (ms)
+    assert rows["BENCH"][1:] == ["10", "3", "0.100", "2.500", "4.200", "0.030"]
+    assert rows["PLANT"][1:] == ["12", "0", "0.050", "0.200", "0.400", "0.060"]
     assert "timeouts 2" in text  # the so-far line sums the monitors
     assert "no data yet" in text
 
@@ -155,12 +163,15 @@ def test_plain_progress_off_a_terminal(tmp_path, capsys):
 
 
 def test_node_dashboard_render():
-    data = dashboard.NodeData("PLANT", 1.5, None, {"steps": 1500, "overruns": 0, "max_lateness_s": 0.0003},
+    stats = {"steps": 1500, "overruns": 0, "max_lateness_s": 0.0003, "lateness_p50_s": 4e-5,
+             "lateness_p99_s": 1.2e-4, "compute_p99_s": 5e-5}
+    data = node_dashboard.NodeData("PLANT", 1.5, None, stats,
                               {"VALVE_COMMAND": _snap()}, {"t": [0.0, 0.5, 1.0], "x": [0.0, 4e-3, 8e-3]},
                               {"x": "8.000 mm", "driver": "on"})
-    text = rendered(dashboard.render_node(data))
+    text = rendered(node_dashboard.render_node(data))
     assert_fits(text)
-    for expected in ("clutch-bench plant", "overruns 0", "position [mm]", "VALVE_COMMAND", "driver on"):
+    for expected in ("clutch-bench plant", "overruns 0", "late p50 0.04 p99 0.12 max 0.30 ms", "compute p99 0.05 ms",
+                     "position [mm]", "VALVE_COMMAND", "driver on"):
         assert expected in text
 
 
@@ -198,7 +209,7 @@ def test_clutch_bench_run_in_an_80x24_tmux(tmp_path):
         subprocess.run(["tmux", "kill-session", "-t", session], capture_output=True)
     assert running_screen is not None, "the live dashboard never appeared"
     for heading in ("clutch-bench tmux", "realtime", "shift ", "so far:", "chamber pressure [MPa]", "rate Hz",
-                    "jitter ms", "overruns"):
+                    "jitter ms", "overruns", "late p50 ms", "compute p99 ms", "BENCH", "PLANT", "ECU"):
         assert heading in running_screen, f"{heading!r} missing from the running screen:\n{running_screen}"
     assert_fits(running_screen)
     assert "tmux: PASS" in final or "tmux: FAIL" in final, final
@@ -218,3 +229,80 @@ def _snap(timeouts: int = 0) -> MonitorSnapshot:
     return MonitorSnapshot(name="SENSOR_FRAME", period_s=0.001, frames=100, rate_hz=999.0, cycle_mean_s=0.001,
                            cycle_std_s=2e-5, cycle_min_s=0.0009, cycle_max_s=0.0012, timeouts=timeouts,
                            timed_out=False, e2e=None)
+
+
+# -- the renderer process ---------------------------------------------------------------
+_RENDERER_DRIVER = """
+import json, logging, os, signal, sys, time
+sys.path.insert(0, {tests!r})
+from test_dashboard import _snap, _view
+from bench import dashboard
+from bench.dashboard_process import RenderProcess
+
+logging.basicConfig(level=logging.INFO, format="%(message)s")
+nodes = {{"PLANT": {{"steps": 7, "overruns": 2, "max_lateness_s": 0.003, "period_s": 0.001,
+                   "lateness_p50_s": 1e-4, "lateness_p99_s": 2e-3, "compute_p99_s": 5e-5}}}}
+data = dashboard.DashboardData(scenario="pty", clock="realtime", duration=1.0, view=_view(),
+                               monitors={{"SENSOR_FRAME": _snap()}}, shifts=(), realtime=nodes)
+process = RenderProcess()
+process.redirect_output()
+logging.getLogger("bench").warning("a log line during the run")
+print("a print during the run")
+assert process.send("data", data)
+time.sleep(0.5)
+os.kill(process.proc.pid, signal.SIGSTOP)  # a renderer that is behind: sends must not wait for it
+start = time.monotonic()
+burst = [process.send("data", data) for _ in range({burst})]
+burst_s = time.monotonic() - start
+os.kill(process.proc.pid, signal.SIGCONT)
+time.sleep(0.5)
+process.close()
+print("after close")
+json.dump({{**process.summary(), "exit": process.proc.returncode, "burst_dropped": burst.count(False),
+           "burst_s": burst_s}},
+          open({out!r}, "w"))
+"""
+
+
+def _run_on_a_pty(script: str, timeout_s: float = 120.0) -> str:
+    """Run ``script`` with its stdout and stderr on an 80x24 pseudo-terminal; what the terminal got."""
+    import fcntl
+    import pty
+    import struct
+    import termios
+
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 80, 0, 0))
+    env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES", "NO_COLOR", "TERM")}
+    proc = subprocess.Popen([sys.executable, "-c", script], stdin=subprocess.DEVNULL, stdout=slave, stderr=slave,
+                            cwd=REPO, env={**env, "TERM": "xterm"})
+    os.close(slave)
+    out = bytearray()
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            chunk = os.read(master, 65536)
+        except OSError:  # EIO: every writer of the terminal has closed it
+            break
+        if not chunk:
+            break
+        out += chunk
+    os.close(master)
+    assert proc.wait(10) == 0, out.decode(errors="replace")
+    return out.decode(errors="replace")
+
+
+def test_renderer_process_draws_forwards_logs_and_never_blocks(tmp_path):
+    import json
+
+    out = tmp_path / "summary.json"
+    # a stopped renderer and more snapshots than the socket's queue holds: the rest are dropped, not waited for
+    screen = _run_on_a_pty(_RENDERER_DRIVER.format(tests=str(REPO / "tests" / "bench"), out=str(out), burst=2000))
+    summary = json.loads(out.read_text())
+    assert summary["exit"] == 0, screen
+    for expected in ("clutch-bench pty", "late p50 ms", "PLANT", "SENSOR_FRAME", "a log line during the run",
+                     "a print during the run", "after close"):
+        assert expected in screen, f"{expected!r} missing from the terminal:\n{screen}"
+    assert summary["burst_dropped"] > 0 and summary["dropped"] == summary["burst_dropped"]
+    assert summary["sent"] + summary["dropped"] >= 2001
+    assert screen.index("a log line during the run") < screen.index("after close")
