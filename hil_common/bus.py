@@ -95,6 +95,13 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
         default=argparse.SUPPRESS,
         help="python-can configuration file (INI, as read by python-can's tools)",
     )
+    parser.add_argument(
+        "--serial-baudrate",
+        metavar="BAUD",
+        default=argparse.SUPPRESS,
+        help="speed of a serial CAN adapter's port (SLCAN: --interface slcan --channel /dev/ttyACM0; python-can's "
+             "tty_baudrate, default 115200; ignored by USB CDC adapters such as the CANable, needed by real UARTs)",
+    )
     parser.add_argument("--bus-json", metavar="FILE", default=argparse.SUPPRESS,
                         help=argparse.SUPPRESS)  # the bench's hand-over of its resolved bus to its node processes
 
@@ -105,7 +112,33 @@ def settings_from_namespace(ns: argparse.Namespace) -> BusSettings:
         return settings_from_json(read_text(ns.bus_json, "--bus-json"), "--bus-json")
     explicit = {k: getattr(ns, k) for k in _BUS_KEYS if k in ns}
     explicit.update(getattr(ns, "bus_kwargs", None) or {})
-    return resolve_settings(explicit, config_file=getattr(ns, "can_config", None))
+    settings = resolve_settings(explicit, config_file=getattr(ns, "can_config", None))
+    if "serial_baudrate" in ns:
+        settings = with_serial_baudrate(settings, ns.serial_baudrate)
+    return settings
+
+
+#: python-can's serial-port adapters and the name of their port-speed argument
+SERIAL_INTERFACES = {"slcan": "tty_baudrate", "serial": "baudrate"}
+
+
+def with_serial_baudrate(settings: BusSettings, baud: Any) -> BusSettings:
+    """The settings with the serial port's speed of a serial adapter (``--serial-baudrate``).
+
+    Raises:
+        ConfigError: not a whole number of baud > 0, or the interface is not a serial adapter.
+    """
+    try:
+        number = int(str(baud).strip())
+    except ValueError:
+        number = 0
+    if number <= 0:
+        raise ConfigError(must_be("--serial-baudrate", "a serial port speed in baud > 0 (e.g. 115200)", baud))
+    key = SERIAL_INTERFACES.get(settings.config.get("interface"))
+    if key is None:
+        raise ConfigError(must_be("--serial-baudrate", "given with a serial adapter's interface (--interface "
+                                  f"{' or '.join(SERIAL_INTERFACES)})", settings.config.get("interface")))
+    return BusSettings({**settings.config, key: number}, settings.source)
 
 
 def resolve_settings(explicit: dict[str, Any] | None = None, config_file: str | None = None) -> BusSettings:
@@ -143,7 +176,11 @@ def _check_config_file(path: str, what: str) -> None:
 
 
 def _check_values(config: dict[str, Any]) -> None:
-    """Values python-can would take silently: a bitrate of 0, or text where a number belongs."""
+    """Values python-can would take silently: a bitrate of 0, or text where a number belongs; a serial
+    adapter without its device."""
+    if config.get("interface") in SERIAL_INTERFACES and not str(config.get("channel") or "").strip():
+        raise ConfigError(must_be("--channel", f"the serial device of the {config['interface']} adapter (for example "
+                                  "/dev/ttyACM0, COM8, or /dev/ttyUSB0@115200)", config.get("channel")))
     for key in ("bitrate", "data_bitrate"):
         if key not in config:
             continue
@@ -262,4 +299,7 @@ def _hint(settings: BusSettings, exc: Exception) -> str:
             return "give the CAN interface with --channel (for example --channel vcan0)"
         return (f"check that interface {settings.channel} exists and is up (for a virtual one: "
                 f"ip link add dev {settings.channel} type vcan && ip link set up {settings.channel})")
+    if settings.interface in SERIAL_INTERFACES:
+        return (f"check that {settings.channel} is the adapter's serial device (ls /dev/ttyACM* /dev/ttyUSB*), that "
+                "you may open it (the dialout group), and --serial-baudrate and --bitrate")
     return "check --interface, --channel, --bitrate and --bus-kwargs against the adapter (python-can's docs)"

@@ -25,6 +25,8 @@
 #   VCAN_CHANNEL=vcan0            interface name
 #   VCAN_TIER_RESULTS=DIR         results dir (default <repo>/.vcan-results)
 #   VCAN_TIER_KERNEL=/boot/vmlinuz-X  guest kernel (default: newest with vcan.ko)
+#   VCAN_TIER_TESTS="tests/vcan/test_slcan.py"  the test files or node ids to run (paths from the
+#                                 repo root, space-separated; default: tests/vcan, the whole tier)
 #   VCAN_TIER_TIMEOUT=1200        seconds for the whole VM run
 #   VCAN_TIER_MEMORY=2G  VCAN_TIER_CPUS=2
 #   VCAN_TIER_KVM=0               1 = try KVM (default off: TCG always works;
@@ -94,14 +96,21 @@ if [[ ! -x "$PY" ]]; then
 fi
 "$PY" -c 'import can, pytest' 2>/dev/null || give_up "$PY lacks python-can/pytest (pip install -e '.[test]')"
 
+TEST_PATHS=()
+for t in ${VCAN_TIER_TESTS:-tests/vcan}; do
+    [[ -e "$REPO/${t%%::*}" ]] || { echo "VCAN_TIER_TESTS: no such test path: $t (paths from $REPO)" >&2; exit 3; }
+    TEST_PATHS+=("$REPO/$t")
+done
 PYTEST_ARGS=(-m vcan -p no:cacheprovider -o junit_family=xunit2
-             --junitxml="$RESULTS/vcan-junit.xml" -rfEs "$REPO/tests/vcan" "$@")
+             --junitxml="$RESULTS/vcan-junit.xml" -rfEs "${TEST_PATHS[@]}" "$@")
 
-# can-utils (cansend/candump) is needed on both paths: the VM runs the host's binaries.
+# can-utils (cansend/candump; slcand/cangw for the SLCAN test) is needed on both paths: the VM runs
+# the host's binaries.
+have_can_utils() { have cansend && have candump && have slcand && have cangw; }
 ensure_can_utils() {
-    have cansend && have candump && return 0
-    apt_install can-utils && have cansend && have candump && return 0
-    give_up "cansend/candump not found (apt-get install can-utils)"
+    have_can_utils && return 0
+    apt_install can-utils && have_can_utils && return 0
+    give_up "cansend/candump/slcand/cangw not found (apt-get install can-utils)"
 }
 
 host_socketcan() { # AF_CAN sockets work in this kernel
@@ -168,7 +177,7 @@ have qemu-system-x86_64 || missing+=(qemu-system-x86)
 have busybox || [[ -x /bin/busybox-static || -x /usr/bin/busybox-static ]] || missing+=(busybox-static)
 have ip || missing+=(iproute2)
 have modprobe || missing+=(kmod)
-{ have cansend && have candump; } || missing+=(can-utils)
+have_can_utils || missing+=(can-utils)
 
 kernel_has_vcan() { # kernel_has_vcan /boot/vmlinuz-VER
     local ver=${1#/boot/vmlinuz-}
@@ -235,6 +244,8 @@ modprobe vcan || { echo "guest: modprobe vcan failed"; echo 3 >"$RES/pytest.rc";
 ip link show "$CH" >/dev/null 2>&1 || ip link add dev "$CH" type vcan || exit 3
 ip link set up "$CH" || exit 3
 ip -brief link show "$CH"
+# the SLCAN test's kernel side (it fails, saying so, when they are missing)
+for m in slcan can-gw; do modprobe "$m" || echo "guest: modprobe $m failed"; done
 cd "$REPO" || exit 3
 "$PY" -m pytest "${PYTEST_ARGS[@]}" 2>&1 | tee "$RES/pytest.log"
 rc=${PIPESTATUS[0]}
