@@ -9,7 +9,8 @@ frame, the bench's own included) and the bench node (the frames it receives).
   elsewhere follow LOCKSTEP_SYNC. With ``bus_timing`` the embedded bus delivers each frame after its
   wire time (:mod:`hil_common.wire`).
 * :class:`RealtimeDriver`: :class:`hil_common.clock.RealtimeRunner` with every hosted node on one
-  thread, and the run's housekeeping (flushing the log, the dashboard's snapshot, watching node
+  thread (the ACT nodes due :data:`PHASE_OFFSET_FRACTION` of a period after the SENSE nodes), and
+  the run's housekeeping (flushing the log, the dashboard's snapshot, watching node
   processes and silence, the stop flag) in the slack before each deadline, each task only when
   its measured cost fits the slack (or when it is overdue), never in another thread.
 """
@@ -35,6 +36,10 @@ from hil_common.wire import WireModel
 log = logging.getLogger(__name__)
 
 BENCH_PERIOD_S = 1e-3  #: the bench node's step period in realtime (its events are on a 1 ms grid)
+#: the ACT phase's offset after the SENSE deadlines, as a fraction of the shortest node period: the
+#: ECU samples 250 us after the plant's 1 ms deadline, once the plant and bench have done their work
+#: (about 100 us), so its start waits on its own deadline, not behind the other nodes' steps
+PHASE_OFFSET_FRACTION = 0.25
 #: what ``--bus-timing`` puts on the timed wire: the ECU's traffic (what it sends and receives; the
 #: bench's own instrumentation, truth and plant status, as if on a channel of its own), or every frame
 BUS_TIMING_SCOPES = ("ecu", "all")
@@ -197,6 +202,29 @@ class RealtimeDriver:
         self.runner: RealtimeRunner | None = None
         self.housekeeping: Housekeeping | None = None
         self.applied = None
+        self._no_gc = None
+
+    def prepare(self) -> None:
+        """The loop's slow set-up, to be done before the run's t = 0 is fixed (the orchestrator does).
+
+        A full garbage collection before freezing the heap (~100 ms with numpy, scipy, numba and
+        cantools loaded) and ``mlockall`` (~100 ms more) would otherwise come after t = 0: every
+        node's first deadlines would be missed, counted as overruns, and the plant would start with
+        its valve command already timed out. Undone by :meth:`release`.
+        """
+        if self._no_gc is not None:
+            return
+        self._no_gc = no_gc_pauses()
+        self._no_gc.__enter__()
+        self.applied = apply(self.rt)  # on this thread: the one that runs the loop
+
+    def release(self) -> None:
+        """Undo :meth:`prepare` (idempotent; the orchestrator calls it however the run ended)."""
+        if self.applied is not None and self._no_gc is not None:
+            restore(self.applied)
+        if self._no_gc is not None:
+            no_gc, self._no_gc = self._no_gc, None
+            no_gc.__exit__(None, None, None)
 
     def execute(self) -> None:
         run = self.run
@@ -210,19 +238,20 @@ class RealtimeDriver:
             Task("watch nodes", 0.05, self._watch),
             Task("progress", 0.1, run.progress),
         ])
+        offset = PHASE_OFFSET_FRACTION * min(periods.values())
         self.runner = runner = RealtimeRunner(nodes, periods=periods, schedule=host.schedule(bench),
-                                              receivers=receivers, spin_s=self.rt.spin_s, idle=hk)
+                                              receivers=receivers, spin_s=self.rt.spin_s, idle=hk,
+                                              phase_offset_s=offset)
         epoch = run.epoch
         mono0 = runner.start_clock(run.epoch_monotonic_ns)
         channel = channel_of(bench.bus)
         if channel is not None:  # one clock: the nodes' monotonic time, as seconds since 1970
             channel.set_clock(lambda: epoch + (time.monotonic_ns() - mono0) * 1e-9)
-        self.applied = apply(self.rt)
+        self.prepare()  # a no-op when the orchestrator did it before t = 0
         try:
-            with no_gc_pauses():
-                runner.run(hk.halt, run.scenario.duration)
+            runner.run(hk.halt, run.scenario.duration)
         finally:
-            restore(self.applied)
+            self.release()
             recorder.flush()
         if hk.error is not None:
             raise hk.error
@@ -260,7 +289,7 @@ class RealtimeDriver:
         if self.runner is None:
             return {}
         out = {"nodes": {name: s.summary() for name, s in self.runner.all_stats().items()},
-               "options": self.rt.describe()}
+               "options": self.rt.describe(), "phase_offset_s": self.runner.phase_offset_ns * 1e-9}
         if self.applied is not None:
             out["effective"] = self.applied.effective
             out["not_applied"] = self.applied.notes

@@ -209,6 +209,8 @@ class Orchestrator:
             # measurement (node processes in realtime send from READY on; a backlog of their start-up
             # would eat the run's time), and no frame it hears is older than the epoch.
             if self.clock == "realtime":
+                self.driver = RealtimeDriver(self, self.options.realtime)
+                self.driver.prepare()  # its slow set-up (a full collection, mlockall) before t = 0
                 self.epoch = recorder.start_clock()  # t = 0 of frames and headers
                 self.epoch_monotonic_ns = time.monotonic_ns()
             bus = self._open(self.settings, receive_own_messages=True)
@@ -216,8 +218,6 @@ class Orchestrator:
             self._check_stop()
             if self.clock == "lockstep":
                 self.driver = LockstepDriver(self, bus_timing=self.bus_timing)
-            else:
-                self.driver = RealtimeDriver(self, self.options.realtime)
             self.driver.execute()
         except RunInterrupted as exc:
             status, error = "interrupted", str(exc)
@@ -232,6 +232,8 @@ class Orchestrator:
         except Exception as exc:  # a bug: the run folder is still written, then the bug surfaces
             status, error, internal = "error", f"internal error: {exc!r}", exc
         finally:
+            if isinstance(self.driver, RealtimeDriver):
+                self.driver.release()
             self._stop_nodes()
         if recorder is None:
             raise OutputError(error or f"{self.run_dir}: cannot write the run folder")

@@ -8,7 +8,10 @@
   before the ACT nodes step), and records each step's lateness (start minus deadline) and compute
   time in :class:`CycleTimes`. A node more than a period late skips the deadlines it missed
   (counted as overruns; an absolute schedule never bursts). Work that is not a node (flushing a
-  log, a dashboard's snapshot) runs in the slack before the next deadline (``idle``).
+  log, a dashboard's snapshot) runs in the slack before the next deadline (``idle``). The nodes
+  start at their first deadline at or after the loop is ready (t = 0 when the caller did its slow
+  set-up before fixing t = 0, as :class:`bench.drivers.RealtimeDriver` does): a deadline before
+  the loop existed was never due, and is no overrun.
 * :class:`LockstepRunner` does nothing on its own: each LOCKSTEP_SYNC frame from the bench sets
   virtual time to ``SyncTick * TickPeriod``; in its own phase the node steps and answers with its
   LOCKSTEP_ACK. It is what a node *process* runs (``clutch-bench plant|ecu --clock lockstep``); the
@@ -164,6 +167,7 @@ class _Member:
     period_ns: int
     stats: RealtimeStats
     next_due: int = 0
+    offset_ns: int = 0  #: the node's deadlines are ``k * period + offset``
 
 
 def _check_period(period) -> float:
@@ -193,6 +197,10 @@ class RealtimeRunner:
         receivers: whose frames to dispatch before each phase (default: each node's own handle).
         spin_s: finish each wait by spinning this long (a dedicated core: less lateness, more CPU).
         idle: called as ``idle(now_ns, slack_ns)`` after each deadline's steps (housekeeping).
+        phase_offset_s: the nodes of the schedule's k-th phase are due ``k * phase_offset_s`` after
+            their period's deadline (a time-triggered schedule: the ECU samples once the plant's
+            SENSE work is done, instead of queueing behind it; its lateness is then its own).
+            Less than the shortest period divided by the number of phases.
     """
 
     clock_mode = "realtime"
@@ -200,7 +208,7 @@ class RealtimeRunner:
     def __init__(self, nodes: NodeABC | Sequence[NodeABC], period_s: float | None = None, *,
                  periods: dict[str, float] | None = None, schedule: PhaseSchedule | None = None,
                  receivers: Iterable[Receiver] | None = None, spin_s: float = 0.0,
-                 idle: Callable[[int, int], None] | None = None):
+                 idle: Callable[[int, int], None] | None = None, phase_offset_s: float = 0.0):
         nodes = [nodes] if isinstance(nodes, NodeABC) or not isinstance(nodes, Sequence) else list(nodes)
         if period_s is not None or not periods:
             _check_period(period_s)
@@ -215,6 +223,14 @@ class RealtimeRunner:
         self.members = {m.node.NAME: m for m in members}
         schedule = schedule or PhaseSchedule.of_nodes(nodes)
         self._phases = [[self.members[n] for n in names if n in self.members] for _, names in schedule.phases]
+        shortest = min(m.period_ns for m in members)
+        if isinstance(phase_offset_s, bool) or not 0 <= phase_offset_s * 1e9 * len(self._phases) < shortest:
+            raise ValueError(must_be("phase_offset_s", f"a duration >= 0 s shorter than the shortest period "
+                                     f"({shortest * 1e-9:g} s) over the {len(self._phases)} phases", phase_offset_s))
+        self.phase_offset_ns = int(round(phase_offset_s * 1e9))
+        for k, phase in enumerate(self._phases):
+            for m in phase:
+                m.offset_ns = k * self.phase_offset_ns
         self._receivers = list(receivers) if receivers is not None else [node_receiver(n) for n in nodes]
         self.spin_ns = int(spin_s * 1e9)
         self.idle = idle
@@ -242,9 +258,10 @@ class RealtimeRunner:
         if self._t0 is None:
             self.start_clock()
         members = list(self.members.values())
-        for m in members:
-            m.node.start(0)
-            m.next_due = 0
+        ready = self.now_ns()
+        for m in members:  # the schedule starts at each node's first deadline once the loop is ready
+            m.next_due = -(-(ready - m.offset_ns) // m.period_ns) * m.period_ns + m.offset_ns
+            m.node.start(m.next_due)
         end_ns = None if duration_s is None else int(duration_s * 1e9)
         while not stop.is_set():
             deadline = min(m.next_due for m in members)

@@ -1,0 +1,109 @@
+"""The realtime loop's schedule on a virtual clock: its start, the ACT phase's offset, overruns.
+
+:class:`hil_common.clock.RealtimeRunner` reads the time and sleeps through its module's ``time``;
+here that is a clock that only moves when the loop sleeps or a node computes, so every deadline,
+lateness and overrun is exact and nothing depends on the machine's speed.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+
+from hil_common import clock
+from hil_common.clock import RealtimeRunner
+from hil_common.phases import Phase
+
+MS = 1_000_000
+
+
+class VirtualTime:
+    """``monotonic_ns`` and ``sleep`` of a clock that moves only when asked to."""
+
+    def __init__(self, start_ns: int = 10**12):
+        self.now = start_ns
+
+    def monotonic_ns(self) -> int:
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.now += max(0, int(round(seconds * 1e9)))
+
+
+class Node:
+    """A node that takes ``compute_ns`` of virtual time per step and notes when it started."""
+
+    def __init__(self, name: str, phase: int, vt: VirtualTime, compute_ns: int = 0):
+        self.NAME, self.PHASE, self.vt, self.compute_ns = name, phase, vt, compute_ns
+        self.started_at = None
+        self.steps: list[int] = []
+        self.stall_at: dict[int, int] = {}  #: step index -> extra compute (a stall)
+
+    def start(self, now_ns: int) -> None:
+        self.started_at = now_ns
+
+    def step(self, now_ns: int) -> None:
+        self.steps.append(now_ns)
+        self.vt.now += self.compute_ns + self.stall_at.get(len(self.steps) - 1, 0)
+
+
+@pytest.fixture
+def vt(monkeypatch) -> VirtualTime:
+    v = VirtualTime()
+    monkeypatch.setattr(clock, "time", v)
+    return v
+
+
+def _runner(nodes, offset_s=0.0, period_s=1e-3):
+    return RealtimeRunner(nodes, periods={n.NAME: period_s for n in nodes}, receivers=[], phase_offset_s=offset_s)
+
+
+def test_act_nodes_step_at_their_offset_not_behind_the_sense_nodes(vt):
+    plant = Node("PLANT", Phase.SENSE, vt, compute_ns=100_000)
+    ecu = Node("ECU", Phase.ACT, vt, compute_ns=40_000)
+    runner = _runner([ecu, plant], offset_s=250e-6)
+    runner.run(threading.Event(), 0.01)
+    assert plant.steps[:3] == [0, MS, 2 * MS]
+    assert ecu.steps[:3] == [250_000, MS + 250_000, 2 * MS + 250_000]
+    stats = runner.all_stats()
+    assert stats["ECU"].lateness.max_ns == 0 and stats["PLANT"].lateness.max_ns == 0
+    assert stats["ECU"].overruns == stats["PLANT"].overruns == 0
+
+
+def test_without_an_offset_the_act_node_waits_for_the_sense_nodes(vt):
+    plant = Node("PLANT", Phase.SENSE, vt, compute_ns=100_000)
+    ecu = Node("ECU", Phase.ACT, vt)
+    runner = _runner([ecu, plant])
+    runner.run(threading.Event(), 0.01)
+    assert ecu.steps[:2] == [100_000, MS + 100_000]  # the plant's compute is the ECU's lateness
+    assert runner.all_stats()["ECU"].lateness.quantile_ns(0.5) == 100_000
+
+
+def test_the_schedule_starts_when_the_loop_is_ready_not_at_an_earlier_t0(vt):
+    plant = Node("PLANT", Phase.SENSE, vt)
+    ecu = Node("ECU", Phase.ACT, vt)
+    runner = _runner([ecu, plant], offset_s=250e-6)
+    runner.start_clock()
+    vt.now += 50 * MS + 300_000  # the caller's set-up after fixing t = 0
+    runner.run(threading.Event(), 0.06)
+    assert plant.started_at == 51 * MS and plant.steps[0] == 51 * MS
+    assert ecu.started_at == 50 * MS + 250_000 + MS and ecu.steps[0] == ecu.started_at
+    assert all(s.overruns == 0 for s in runner.all_stats().values())
+
+
+def test_a_stall_skips_the_missed_deadlines_and_counts_them(vt):
+    plant = Node("PLANT", Phase.SENSE, vt, compute_ns=10_000)
+    plant.stall_at[2] = int(3.5 * MS)
+    runner = _runner([plant])
+    runner.run(threading.Event(), 0.01)
+    # step 2 (t = 2 ms) ends at 5.51 ms: deadlines 3 and 4 ms are skipped, the one of 5 ms is served late
+    assert plant.steps[:5] == [0, MS, 2 * MS, 5_510_000, 6 * MS]
+    assert runner.stats.overruns == 2 and runner.stats.lateness.max_ns == 510_000
+
+
+@pytest.mark.parametrize("offset", [0.5e-3, 1e-3, -1e-6, True])
+def test_an_offset_that_does_not_fit_the_period_is_refused(vt, offset):
+    nodes = [Node("PLANT", Phase.SENSE, vt), Node("ECU", Phase.ACT, vt)]
+    with pytest.raises(ValueError, match="phase_offset_s"):
+        _runner(nodes, offset_s=offset)
