@@ -25,6 +25,8 @@
 
 from __future__ import annotations
 
+import bisect
+import itertools
 import logging
 import threading
 import time
@@ -107,10 +109,9 @@ class CycleTimes:
                 seen += in_block
                 continue
             first = b << self._BLOCK_BITS
-            for i in range(first, min(first + (1 << self._BLOCK_BITS), self._BINS + 1)):
-                seen += self.counts[i]
-                if seen >= rank:
-                    return self.max_ns if i == self._BINS else min((i + 1) * 1000, self.max_ns)
+            running = itertools.accumulate(self.counts[first:first + (1 << self._BLOCK_BITS)], initial=seen)
+            i = first + bisect.bisect_left(list(running), rank) - 1  # the bin where the count reaches the rank
+            return self.max_ns if i >= self._BINS else min((i + 1) * 1000, self.max_ns)
         return self.max_ns
 
     def histogram(self) -> dict[str, int]:
