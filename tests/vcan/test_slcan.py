@@ -36,6 +36,8 @@ pytestmark = pytest.mark.vcan
 
 HERE = Path(__file__).resolve().parent
 SLCAN_IF = "slcan0"
+READY_LIMIT_S = 300.0  #: the plant's start in the VM (imports, compiled kernels, the adapter's 2 s settle)
+ACK_LIMIT_S = 180.0
 # slow periods: few lockstep ticks (5 ms each), few bytes through the serial line per tick
 SCENARIO = """
 name = "slcan-shift"
@@ -139,12 +141,17 @@ def test_plant_behind_an_slcan_adapter_serves_a_gear_shift(slcan_adapter, vcan_c
     errors: list[str] = []
     threading.Thread(target=lambda: errors.extend(plant.stderr), daemon=True).start()
     try:
-        ready = plant.stdout.readline()
-        assert ready.strip() == "READY", f"plant: {ready!r} {''.join(errors[-20:])}"
+        ready: list[str] = []
+        reader = threading.Thread(target=lambda: ready.append(plant.stdout.readline()), daemon=True)
+        reader.start()
+        reader.join(READY_LIMIT_S)
+        assert ready and ready[0].strip() == "READY", f"plant: {ready!r} {''.join(errors[-20:])}"
         logs = tmp_path / "logs"
+        # a frame lost on the serial line would stall the lockstep: fail in minutes, naming the node
         run = subprocess.run(_cli("run", str(scenario), "--logs", str(logs), "--no-dashboard", "--attach", "plant",
-                                  "--interface", "socketcan", "--channel", vcan_channel),
-                             capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=600)
+                                  "--ack-timeout", str(ACK_LIMIT_S), "--interface", "socketcan",
+                                  "--channel", vcan_channel),
+                             capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=900)
         plant_out, _ = plant.communicate(timeout=120)  # the bench's STOP ends it
     finally:
         if plant.poll() is None:
