@@ -109,6 +109,7 @@ def slcan_adapter(vcan_channel):
     rules: list = []
     try:
         kernel_side, plant_side = bridge.stdout.readline().split()
+        _say(f"null-modem pair {kernel_side} <-> {plant_side}; slcand on {kernel_side}")
         # -o/-c: send the adapter its open/close commands, -s6: 500 kbit/s, -S: the port's speed, -F: stay
         slcand = subprocess.Popen(["slcand", "-o", "-c", "-s6", "-S", "115200", "-F",
                                    kernel_side.removeprefix("/dev/"), SLCAN_IF], stdin=subprocess.DEVNULL)
@@ -118,6 +119,7 @@ def slcan_adapter(vcan_channel):
         for rule in _gateway_rules(vcan_channel):
             subprocess.run(["cangw", "-A", *rule], check=True, timeout=60)
             rules.append(rule)
+        _say(f"{SLCAN_IF} up, {len(rules)} gateway rules")
         yield plant_side, bridge
     finally:
         for rule in rules:
@@ -128,6 +130,52 @@ def slcan_adapter(vcan_channel):
                 proc.wait(30)
             except subprocess.TimeoutExpired:
                 proc.kill()
+
+
+def _say(text: str) -> None:
+    """Progress on the tier's console (pytest -s): the VM is slow, and a stall should say where."""
+    print(f"[test_slcan {time.strftime('%H:%M:%S')}] {text}", flush=True)
+
+
+def _read_line(fd: int, limit_s: float) -> bytes:
+    """One SLCAN line (up to its CR) from a raw serial device, within ``limit_s``."""
+    import select
+
+    line = b""
+    end = time.monotonic() + limit_s
+    while not line.endswith(b"\r"):
+        readable, _, _ = select.select([fd], [], [], max(0.0, end - time.monotonic()))
+        if not readable:
+            pytest.fail(f"SLCAN test: no complete line from the serial device within {limit_s:g} s (got {line!r})",
+                        pytrace=False)
+        line += os.read(fd, 1)
+    return line
+
+
+def test_slcan0_carries_frames_both_ways_between_the_serial_line_and_vcan0(slcan_adapter, vcan_channel, make_bus):
+    """The kernel's side alone: a frame sent on vcan0 comes out of the serial device as SLCAN text,
+    and SLCAN text written to the device arrives on vcan0 (through slcan0 and the gateway)."""
+    import can
+
+    device, _ = slcan_adapter
+    db = load_database()
+    valve, sensor = db.get_message_by_name("VALVE_COMMAND"), db.get_message_by_name("SENSOR_FRAME")
+    fd = os.open(device, os.O_RDWR | os.O_NOCTTY)
+    try:
+        bus = make_bus(can_filters=[{"can_id": sensor.frame_id, "can_mask": 0x7FF, "extended": False}])
+        _say("sending VALVE_COMMAND on vcan0")
+        bus.send(can.Message(arbitration_id=valve.frame_id, data=bytes([1, 2, 3, 4]), is_extended_id=False))
+        line = _read_line(fd, 60)
+        while not line.lstrip(b"\r").startswith(b"t"):  # slcand's own commands to the adapter (C, S6, O) first
+            line = _read_line(fd, 60)
+        assert line.lstrip(b"\r") == f"t{valve.frame_id:03X}401020304\r".encode()
+        _say("writing SENSOR_FRAME on the serial line")
+        os.write(fd, f"t{sensor.frame_id:03X}8A0A1A2A3A4A5A6A7\r".encode())
+        msg = bus.recv(60)
+        assert msg is not None, "SENSOR_FRAME written to the serial device never reached vcan0"
+        assert (msg.arbitration_id, bytes(msg.data)) == (sensor.frame_id, bytes.fromhex("A0A1A2A3A4A5A6A7"))
+    finally:
+        os.close(fd)
 
 
 def test_plant_behind_an_slcan_adapter_serves_a_gear_shift(slcan_adapter, vcan_channel, tmp_path):
@@ -144,14 +192,17 @@ def test_plant_behind_an_slcan_adapter_serves_a_gear_shift(slcan_adapter, vcan_c
         ready: list[str] = []
         reader = threading.Thread(target=lambda: ready.append(plant.stdout.readline()), daemon=True)
         reader.start()
+        _say("plant started on the serial device, waiting for READY")
         reader.join(READY_LIMIT_S)
         assert ready and ready[0].strip() == "READY", f"plant: {ready!r} {''.join(errors[-20:])}"
+        _say("plant READY; the bench's run on vcan0")
         logs = tmp_path / "logs"
         # a frame lost on the serial line would stall the lockstep: fail in minutes, naming the node
         run = subprocess.run(_cli("run", str(scenario), "--logs", str(logs), "--no-dashboard", "--attach", "plant",
                                   "--ack-timeout", str(ACK_LIMIT_S), "--interface", "socketcan",
                                   "--channel", vcan_channel),
                              capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=900)
+        _say(f"bench exit {run.returncode}")
         plant_out, _ = plant.communicate(timeout=120)  # the bench's STOP ends it
     finally:
         if plant.poll() is None:
@@ -166,6 +217,7 @@ def test_plant_behind_an_slcan_adapter_serves_a_gear_shift(slcan_adapter, vcan_c
     summary = json.loads(next(line for line in plant_out.splitlines() if line.startswith("SUMMARY "))[8:])
     assert summary, plant_out
     # the same run as the three nodes in one process: the serial line lost, reordered or changed nothing
+    _say("the same run in one process")
     local = Orchestrator(load(str(scenario)), embedded_settings(), RunOptions(logs_dir=tmp_path / "local")).run()
     assert local.passed
     assert metrics["shifts"] == json.loads(json.dumps(local.metrics["shifts"]))
