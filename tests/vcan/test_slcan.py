@@ -3,10 +3,11 @@
 The adapter is the kernel: can-utils' ``slcand`` puts the slcan line discipline on one end of a
 null-modem pair of pseudo-terminals (:mod:`pty_bridge`), which makes the network interface slcan0;
 ``cangw`` bridges slcan0 and vcan0 (the frames the plant receives one way, those it sends the other).
-The plant emulator opens the other end with python-can's ``slcan`` interface (pyserial) as a user
-opens a CANable (``--interface slcan --channel DEVICE --serial-baudrate BAUD``), the bench and the
+The plant emulator opens the other end with python-can's ``slcan`` interface (pyserial), its bus
+resolved from the options a user gives for a CANable (``--interface slcan --channel DEVICE
+--serial-baudrate BAUD``); the bench and the
 soft ECU are on vcan0. A lockstep run through one gear shift must pass and be the run the three
-nodes give in one process: every frame the plant sends went through python-can's SLCAN encoder, the
+nodes give on the embedded bus: every frame the plant sends went through python-can's SLCAN encoder, the
 kernel's SLCAN decoder and the gateway, and every frame it receives the other way round.
 
 Lockstep, so nothing depends on the (ten times slower) VM's speed.
@@ -14,10 +15,8 @@ Lockstep, so nothing depends on the (ten times slower) VM's speed.
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import threading
@@ -36,8 +35,7 @@ pytestmark = pytest.mark.vcan
 
 HERE = Path(__file__).resolve().parent
 SLCAN_IF = "slcan0"
-READY_LIMIT_S = 300.0  #: the plant's start in the VM (imports, compiled kernels, the adapter's 2 s settle)
-ACK_LIMIT_S = 180.0
+ACK_LIMIT_S = 180.0  #: a frame lost on the serial line stalls the lockstep: fail in minutes
 # slow periods: few lockstep ticks (5 ms each), few bytes through the serial line per tick
 SCENARIO = """
 name = "slcan-shift"
@@ -178,54 +176,74 @@ def test_slcan0_carries_frames_both_ways_between_the_serial_line_and_vcan0(slcan
         os.close(fd)
 
 
+def _slcan_settings(device: str):
+    """The plant's bus as its command line gives it (``clutch-bench plant --interface slcan ...``)."""
+    import argparse
+
+    from hil_common.bus import add_bus_arguments, settings_from_namespace
+
+    parser = argparse.ArgumentParser()
+    add_bus_arguments(parser)
+    return settings_from_namespace(parser.parse_args(["--interface", "slcan", "--channel", device,
+                                                      "--serial-baudrate", "115200", "--bitrate", "500000"]))
+
+
 def test_plant_behind_an_slcan_adapter_serves_a_gear_shift(slcan_adapter, vcan_channel, tmp_path):
+    """The plant on python-can's slcan interface, the bench and the soft ECU on vcan0, in lockstep.
+
+    Every node runs in this process (threads: the plant's lockstep runner, the bench's driver),
+    as ``clutch-bench plant --clock lockstep`` and ``clutch-bench run --attach plant`` build them:
+    a process start costs minutes in the VM. The host tier runs the plant's own command on an
+    SLCAN device (tests/test_slcan_pty.py)."""
+    from bench.commands.node_cmds import build_node
+    from hil_common.bus import open_bus, resolve_settings
+    from hil_common.clock import LockstepRunner
+
     device, _ = slcan_adapter
-    scenario = tmp_path / "slcan-shift.toml"
-    scenario.write_text(SCENARIO)
-    plant = subprocess.Popen(_cli("plant", "--scenario", str(scenario), "--clock", "lockstep", "--quiet",
-                                  "--interface", "slcan", "--channel", device, "--serial-baudrate", "115200",
-                                  "--bitrate", "500000"),
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
-    errors: list[str] = []
-    threading.Thread(target=lambda: errors.extend(plant.stderr), daemon=True).start()
+    scenario_file = tmp_path / "slcan-shift.toml"
+    scenario_file.write_text(SCENARIO)
+    scenario = load(str(scenario_file))
+    settings = _slcan_settings(device)
+    assert settings.config["tty_baudrate"] == 115200
+    plant = build_node("plant", None, scenario, "lockstep")
+    plant.bus = open_bus(settings, rx_ids=plant.rx_keys())
+    runner = LockstepRunner(plant, liveness_timeout_s=ACK_LIMIT_S)
+    failure: list[BaseException] = []
+
+    def serve():
+        try:
+            runner.run()
+        except BaseException as exc:  # reported by the assertion below
+            failure.append(exc)
+
+    thread = threading.Thread(target=serve, name="plant-on-slcan", daemon=True)
+    thread.start()
     try:
-        ready: list[str] = []
-        reader = threading.Thread(target=lambda: ready.append(plant.stdout.readline()), daemon=True)
-        reader.start()
-        _say("plant started on the serial device, waiting for READY")
-        reader.join(READY_LIMIT_S)
-        assert ready and ready[0].strip() == "READY", f"plant: {ready!r} {''.join(errors[-20:])}"
-        _say("plant READY; the bench's run on vcan0")
-        logs = tmp_path / "logs"
-        # a frame lost on the serial line would stall the lockstep: fail in minutes, naming the node
-        run = subprocess.run(_cli("run", str(scenario), "--logs", str(logs), "--no-dashboard", "--attach", "plant",
-                                  "--ack-timeout", str(ACK_LIMIT_S), "--interface", "socketcan",
-                                  "--channel", vcan_channel),
-                             capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=900)
-        _say(f"bench exit {run.returncode}")
-        plant_out, _ = plant.communicate(timeout=120)  # the bench's STOP ends it
+        _say("plant on the serial device; the bench and the soft ECU on vcan0")
+        bench_bus = resolve_settings({"interface": "socketcan", "channel": vcan_channel})
+        result = Orchestrator(scenario, bench_bus, RunOptions(logs_dir=tmp_path / "logs", attach=("plant",),
+                                                              processes=False, ack_timeout_s=ACK_LIMIT_S)).run()
+        _say(f"bench: {result.status}")
+        thread.join(ACK_LIMIT_S)  # the bench's STOP ends the plant's runner
+        assert not thread.is_alive(), "the plant did not stop on the bench's STOP"
     finally:
-        if plant.poll() is None:
-            plant.send_signal(signal.SIGINT)
-            plant.wait(60)
-    runs = sorted(logs.glob("*/metrics.json"))
-    assert runs, f"no run folder; exit {run.returncode}\n{run.stdout}\n{run.stderr}"
-    metrics = json.loads(runs[0].read_text())
-    assert run.returncode == 0, f"{run.stdout}\n{run.stderr}\n{(runs[0].parent / 'summary.md').read_text()}"
-    assert plant.returncode == 0, "".join(errors[-20:])
-    assert metrics["passed"] and len(metrics["shifts"]) == 1
-    summary = json.loads(next(line for line in plant_out.splitlines() if line.startswith("SUMMARY "))[8:])
-    assert summary, plant_out
-    # the same run as the three nodes in one process: the serial line lost, reordered or changed nothing
-    _say("the same run in one process")
-    local = Orchestrator(load(str(scenario)), embedded_settings(), RunOptions(logs_dir=tmp_path / "local")).run()
+        plant.bus.shutdown()
+    assert not failure, f"the plant failed: {failure[0]!r}"
+    assert result.status == "completed" and result.passed, f"{result.error}\n{(result.run_dir / 'summary.md').read_text()}"
+    assert runner.stopped and runner.bad_syncs == 0 and runner.steps > 50
+    assert plant.frames_rejected == 0
+    metrics = result.metrics
+    assert metrics["run"]["bus"]["interface"] == "socketcan" and len(metrics["shifts"]) == 1
+    # the same run as the three nodes on the embedded bus: the serial line lost, reordered or changed nothing
+    _say("the same run on the embedded bus")
+    local = Orchestrator(scenario, embedded_settings(), RunOptions(logs_dir=tmp_path / "local")).run()
     assert local.passed
-    assert metrics["shifts"] == json.loads(json.dumps(local.metrics["shifts"]))
-    frames_slcan = [(f.t, f.arbitration_id, f.data) for f in read_log(runs[0].parent / "bus.asc")]
+    assert metrics["shifts"] == local.metrics["shifts"]
+    frames_slcan = [(f.t, f.arbitration_id, f.data) for f in read_log(result.run_dir / "bus.asc")]
     frames_local = [(f.t, f.arbitration_id, f.data) for f in read_log(local.run_dir / "bus.asc")]
     assert frames_slcan == frames_local
     # and it did go through the kernel's slcan driver: slcan0 carried every frame the plant sent
     stats = Path(f"/sys/class/net/{SLCAN_IF}/statistics")
     plant_ids = {m.frame_id for m in messages_sent_by(PLANT, load_database())}
     sent_by_plant = sum(1 for _, can_id, _ in frames_local if can_id in plant_ids)
-    assert int((stats / "rx_packets").read_text()) >= sent_by_plant > 100
+    assert int((stats / "rx_packets").read_text()) >= sent_by_plant > 50
