@@ -107,3 +107,35 @@ def test_an_offset_that_does_not_fit_the_period_is_refused(vt, offset):
     nodes = [Node("PLANT", Phase.SENSE, vt), Node("ECU", Phase.ACT, vt)]
     with pytest.raises(ValueError, match="phase_offset_s"):
         _runner(nodes, offset_s=offset)
+
+
+def test_a_realtime_run_prepares_before_t0_and_leaves_the_process_as_it_found_it(tmp_path, monkeypatch):
+    """The slow set-up (a full collection, the heap frozen, the bench-PC options) happens before t = 0
+    and is undone however the run ends; the ACT offset is in the run's figures."""
+    import gc
+
+    from bench import drivers
+    from bench.orchestrator import Orchestrator, RunOptions
+    from bench.scenario import from_dict
+    from hil_common.bus import embedded_settings
+
+    order = []
+    real_prepare = drivers.RealtimeDriver.prepare
+
+    def prepare(self):
+        order.append(("prepare", self.run.epoch))  # the epoch (t = 0) is not fixed yet
+        real_prepare(self)
+        order.append(("frozen", gc.get_freeze_count() > 0, gc.isenabled()))
+
+    monkeypatch.setattr(drivers.RealtimeDriver, "prepare", prepare)
+    scenario = from_dict({"name": "short-rt", "clock": "realtime",
+                          "shift": [{"command": "full", "T": 0.25, "dwell": 0.05}]})
+    was_enabled = gc.isenabled()
+    orchestrator = Orchestrator(scenario, embedded_settings(), RunOptions(logs_dir=tmp_path))
+    result = orchestrator.run()
+    assert result.status in ("completed", "failed")
+    assert order[0] == ("prepare", None) and order[1] == ("frozen", True, False)
+    assert gc.get_freeze_count() == 0 and gc.isenabled() == was_enabled
+    realtime = result.metrics["run"]["realtime"]
+    assert realtime["phase_offset_s"] == pytest.approx(0.25e-3)
+    assert set(realtime["nodes"]) == {"BENCH", "PLANT", "ECU"}
