@@ -239,9 +239,16 @@ def test_plant_behind_an_slcan_adapter_serves_a_gear_shift(slcan_adapter, vcan_c
     local = Orchestrator(scenario, embedded_settings(), RunOptions(logs_dir=tmp_path / "local")).run()
     assert local.passed
     assert metrics["shifts"] == local.metrics["shifts"]
-    frames_slcan = [(f.t, f.arbitration_id, f.data) for f in read_log(result.run_dir / "bus.asc")]
-    frames_local = [(f.t, f.arbitration_id, f.data) for f in read_log(local.run_dir / "bus.asc")]
-    assert frames_slcan == frames_local
+    # (the attached plant is driven by LOCKSTEP_SYNC frames, which hosted nodes do without; within a
+    # tick, frames from two sides of the gateway may be recorded in either order)
+    sync_ids = {m.frame_id for m in load_database().messages if m.name.startswith("LOCKSTEP_")}
+
+    def frames(run_dir):
+        return sorted((f.t, f.arbitration_id, bytes(f.data)) for f in read_log(run_dir / "bus.asc")
+                      if f.arbitration_id not in sync_ids)
+
+    frames_local = frames(local.run_dir)
+    assert frames(result.run_dir) == frames_local
     # and it did go through the kernel's slcan driver: slcan0 carried every frame the plant sent
     stats = Path(f"/sys/class/net/{SLCAN_IF}/statistics")
     plant_ids = {m.frame_id for m in messages_sent_by(PLANT, load_database())}
