@@ -3,7 +3,8 @@
 Drawing a frame of the dashboard (rich's layout of tables and braille plots, then the terminal
 write) takes milliseconds of Python; in the run's process it would hold the interpreter lock that
 the realtime loop needs every millisecond. So the run's thread only copies what the dashboard shows
-(:func:`bench.dashboard.collect`, in the realtime loop's slack as a measured housekeeping task),
+(:func:`bench.dashboard.collect`, about 1 ms with its pickling on a loaded machine, in the realtime
+loop's slack as a measured housekeeping task),
 pickles the copy and sends it as one datagram on a Unix socket that never blocks: when the renderer
 is behind, the copy is dropped (and counted), never waited for.
 
