@@ -8,7 +8,10 @@
   before the ACT nodes step), and records each step's lateness (start minus deadline) and compute
   time in :class:`CycleTimes`. A node more than a period late skips the deadlines it missed
   (counted as overruns; an absolute schedule never bursts). Work that is not a node (flushing a
-  log, a dashboard's snapshot) runs in the slack before the next deadline (``idle``).
+  log, a dashboard's snapshot) runs in the slack before the next deadline (``idle``). The nodes
+  start at their first deadline at or after the loop is ready (t = 0 when the caller did its slow
+  set-up before fixing t = 0, as :class:`bench.drivers.RealtimeDriver` does): a deadline before
+  the loop existed was never due, and is no overrun.
 * :class:`LockstepRunner` does nothing on its own: each LOCKSTEP_SYNC frame from the bench sets
   virtual time to ``SyncTick * TickPeriod``; in its own phase the node steps and answers with its
   LOCKSTEP_ACK. It is what a node *process* runs (``clutch-bench plant|ecu --clock lockstep``); the
@@ -22,6 +25,8 @@
 
 from __future__ import annotations
 
+import bisect
+import itertools
 import logging
 import threading
 import time
@@ -65,13 +70,17 @@ class CycleTimes:
 
     Memory does not grow with the run: one counter per microsecond up to
     :data:`HISTOGRAM_LIMIT_NS` and one above it. A quantile is the upper edge of the microsecond in
-    which it falls (never below the true value), the maximum itself when that is smaller.
+    which it falls (never below the true value), the maximum itself when that is smaller. Counts
+    are also kept per block of 1024 bins, so that a quantile walks at most 64 blocks and one block's
+    bins (about 1100 steps, tens of microseconds), cheap enough for a live dashboard's snapshot.
     """
 
     _BINS = HISTOGRAM_LIMIT_NS // 1000
+    _BLOCK_BITS = 10
 
     def __init__(self) -> None:
         self.counts = [0] * (self._BINS + 1)
+        self.blocks = [0] * ((self._BINS >> self._BLOCK_BITS) + 1)
         self.n = 0
         self.total_ns = 0
         self.max_ns = 0
@@ -80,7 +89,10 @@ class CycleTimes:
         if ns < 0:
             ns = 0
         i = ns // 1000
-        self.counts[i if i < self._BINS else self._BINS] += 1
+        if i > self._BINS:
+            i = self._BINS
+        self.counts[i] += 1
+        self.blocks[i >> self._BLOCK_BITS] += 1
         self.n += 1
         self.total_ns += ns
         if ns > self.max_ns:
@@ -92,10 +104,14 @@ class CycleTimes:
             return None
         rank = max(1, int(-(-q * self.n // 1)))  # ceil(q * n)
         seen = 0
-        for i, c in enumerate(self.counts):
-            seen += c
-            if seen >= rank:
-                return self.max_ns if i == self._BINS else min((i + 1) * 1000, self.max_ns)
+        for b, in_block in enumerate(self.blocks):
+            if seen + in_block < rank:
+                seen += in_block
+                continue
+            first = b << self._BLOCK_BITS
+            running = itertools.accumulate(self.counts[first:first + (1 << self._BLOCK_BITS)], initial=seen)
+            i = first + bisect.bisect_left(list(running), rank) - 1  # the bin where the count reaches the rank
+            return self.max_ns if i >= self._BINS else min((i + 1) * 1000, self.max_ns)
         return self.max_ns
 
     def histogram(self) -> dict[str, int]:
@@ -130,8 +146,14 @@ class RealtimeStats:
     compute: CycleTimes = field(default_factory=CycleTimes, repr=False)  #: duration of each step
 
     def live(self) -> dict:
-        """Plain figures for a dashboard (cheap: no quantile walk over the bins)."""
-        return {"steps": self.steps, "overruns": self.overruns, "max_lateness_s": self.max_lateness_s}
+        """Plain figures for a dashboard: counts, lateness p50/p99/max and compute p99 so far (seconds)."""
+        def s(ns):
+            return None if ns is None else ns * 1e-9
+
+        late, compute = self.lateness, self.compute
+        return {"steps": self.steps, "overruns": self.overruns, "max_lateness_s": self.max_lateness_s,
+                "period_s": self.period_s, "lateness_p50_s": s(late.quantile_ns(0.5)),
+                "lateness_p99_s": s(late.quantile_ns(0.99)), "compute_p99_s": s(compute.quantile_ns(0.99))}
 
     def summary(self) -> dict:
         """Everything, for metrics.json: counts, and the lateness and compute distributions."""
@@ -146,6 +168,7 @@ class _Member:
     period_ns: int
     stats: RealtimeStats
     next_due: int = 0
+    offset_ns: int = 0  #: the node's deadlines are ``k * period + offset``
 
 
 def _check_period(period) -> float:
@@ -175,6 +198,10 @@ class RealtimeRunner:
         receivers: whose frames to dispatch before each phase (default: each node's own handle).
         spin_s: finish each wait by spinning this long (a dedicated core: less lateness, more CPU).
         idle: called as ``idle(now_ns, slack_ns)`` after each deadline's steps (housekeeping).
+        phase_offset_s: the nodes of the schedule's k-th phase are due ``k * phase_offset_s`` after
+            their period's deadline (a time-triggered schedule: the ECU samples once the plant's
+            SENSE work is done, instead of queueing behind it; its lateness is then its own).
+            Less than the shortest period divided by the number of phases.
     """
 
     clock_mode = "realtime"
@@ -182,7 +209,7 @@ class RealtimeRunner:
     def __init__(self, nodes: NodeABC | Sequence[NodeABC], period_s: float | None = None, *,
                  periods: dict[str, float] | None = None, schedule: PhaseSchedule | None = None,
                  receivers: Iterable[Receiver] | None = None, spin_s: float = 0.0,
-                 idle: Callable[[int, int], None] | None = None):
+                 idle: Callable[[int, int], None] | None = None, phase_offset_s: float = 0.0):
         nodes = [nodes] if isinstance(nodes, NodeABC) or not isinstance(nodes, Sequence) else list(nodes)
         if period_s is not None or not periods:
             _check_period(period_s)
@@ -197,6 +224,14 @@ class RealtimeRunner:
         self.members = {m.node.NAME: m for m in members}
         schedule = schedule or PhaseSchedule.of_nodes(nodes)
         self._phases = [[self.members[n] for n in names if n in self.members] for _, names in schedule.phases]
+        shortest = min(m.period_ns for m in members)
+        if isinstance(phase_offset_s, bool) or not 0 <= phase_offset_s * 1e9 * len(self._phases) < shortest:
+            raise ValueError(must_be("phase_offset_s", f"a duration >= 0 s shorter than the shortest period "
+                                     f"({shortest * 1e-9:g} s) over the {len(self._phases)} phases", phase_offset_s))
+        self.phase_offset_ns = int(round(phase_offset_s * 1e9))
+        for k, phase in enumerate(self._phases):
+            for m in phase:
+                m.offset_ns = k * self.phase_offset_ns
         self._receivers = list(receivers) if receivers is not None else [node_receiver(n) for n in nodes]
         self.spin_ns = int(spin_s * 1e9)
         self.idle = idle
@@ -224,9 +259,10 @@ class RealtimeRunner:
         if self._t0 is None:
             self.start_clock()
         members = list(self.members.values())
-        for m in members:
-            m.node.start(0)
-            m.next_due = 0
+        ready = self.now_ns()
+        for m in members:  # the schedule starts at each node's first deadline once the loop is ready
+            m.next_due = -(-(ready - m.offset_ns) // m.period_ns) * m.period_ns + m.offset_ns
+            m.node.start(m.next_due)
         end_ns = None if duration_s is None else int(duration_s * 1e9)
         while not stop.is_set():
             deadline = min(m.next_due for m in members)
