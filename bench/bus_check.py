@@ -1,7 +1,8 @@
 """Before a run: can the bus carry the ECU's catalogue at the scenario's rates?
 
-* CAN FD: a catalogue with CAN FD frames needs a bus opened for them (``--fd``) unless it is the
-  embedded bus, which carries any frame.
+* CAN FD: a catalogue with CAN FD frames needs a bus opened for them (``--fd``), the embedded bus
+  too: its handles are classic unless opened with ``fd`` (as a SocketCAN socket is), and a node
+  sending an FD frame on one would fail in the middle of the run.
 * Bus load: on a bus with a real bitrate (a hardware interface, or a lockstep run with the
   bus-timing model) the load of the run's periodic messages, at their periods and with worst-case
   bit stuffing (:mod:`hil_common.busload`), must stay within the limit (default 70%); a run that
@@ -65,13 +66,13 @@ def assess(scenario, bus: dict, *, limit: float = DEFAULT_LOAD_LIMIT, modelled: 
 
 
 def check_fd(mapping, settings: BusSettings) -> None:
-    """Refuse a catalogue with CAN FD frames on a shared bus not opened for them (``--fd``).
+    """Refuse a catalogue with CAN FD frames on a bus not opened for them (``--fd``), before it starts.
 
     Raises:
         ConfigError: naming the option, the catalogue and its FD messages.
     """
     fd = fd_messages(mapping)
-    if fd and not settings.is_embedded and not settings.config.get("fd"):
+    if fd and not settings.config.get("fd"):
         raise ConfigError(must_be("--fd", f"given: the catalogue {mapping.catalogue.ecu.path.name} sends CAN FD frames "
                                   f"({', '.join(fd)}) and the bus {settings.interface} is opened for classic CAN",
                                   "no --fd", literal=True))
