@@ -9,6 +9,7 @@ what the catalogues' different quantisation explains (:func:`quantisation_bound`
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import can
@@ -19,19 +20,15 @@ from e2e.p05 import e2e_p05_check
 from e2e.p11 import E2E_P11_DATAID_NIBBLE, e2e_p11_check
 
 from bench.cli import main
-from bench.indexes import CLOSED_THRESHOLD, KISS_THRESHOLD, OPEN_TOLERANCE, X_OPEN
 from bench.orchestrator import Orchestrator, RunOptions
 from bench.scenario import from_dict
 from hil_common.bus import BusSettings, embedded_settings
 from hil_common.errors import ConfigError
-from hil_common.shift import CLOSING_COMMAND_FRACTION
 
-ROOT = Path(__file__).parents[2]
-PROJECT_DBC = ROOT / "dbc" / "clutch.dbc"
-FD_DBC = ROOT / "dbc" / "clutch_fd.dbc"
-SUPPLIER_DBC = ROOT / "dbc" / "examples" / "supplier_ecu.dbc"
-SUPPLIER_ARXML = ROOT / "dbc" / "examples" / "supplier_ecu.arxml"
-SUPPLIER_MAPPING = ROOT / "dbc" / "mappings" / "supplier_ecu.toml"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: the shared catalogue helpers
+from catalogues.compare import (FD_DBC, FIGURES, SUPPLIER_ARXML, SUPPLIER_DBC,  # noqa: E402
+                                SUPPLIER_MAPPING, differences_beyond_quantisation, quantisation_bound,
+                                truth_position)
 
 CATALOGUES = {
     "project": None,
@@ -39,8 +36,6 @@ CATALOGUES = {
     "supplier-arxml": {"dbc": str(SUPPLIER_ARXML), "mapping": str(SUPPLIER_MAPPING)},
 }
 FD_CATALOGUE = {"dbc": str(FD_DBC)}
-FIGURES = ("rms_error", "max_error", "rms_error_vs_expected", "max_error_vs_expected", "opening_time",
-           "closing_time", "traction_interruption")
 
 
 def scenario(catalogue: dict | None):
@@ -81,96 +76,20 @@ def wire(result) -> list[can.Message]:
     return list(can.BLFReader(str(result.run_dir / "bus.blf")))
 
 
-def _signal(db, message: str, signal: str):
-    return db.get_message_by_name(message).get_signal_by_name(signal)
-
-
-def _grid(db, message: str, signal: str, si: float = 1.0) -> tuple[float, float]:
-    """(step, offset modulo the step) of a signal in SI units: two signals with the same grid
-    quantise every value alike."""
-    s = _signal(db, message, signal)
-    step = float(s.scale) * si
-    return round(step, 12), round((float(s.offset) * si) % step, 12)
-
-
-def quantisation_bound():
-    """How far the figures of the two catalogues may differ, from their signals' resolutions.
-
-    * Of the quantities the loop feeds back, only the position sensor has another grid: 1 um in
-      dbc/clutch.dbc, 0.5 um on the supplier's (ActStroke, 0.0005 mm); chamber and supply
-      pressure, the current demand and the shift time quantise alike (checked below). A sample's
-      measured position differs by at most the two half steps, ``d_sensor``. The loop holds the
-      measured position on the reference (the tracking band has unit gain), so the true positions
-      differ by no more than that; the truth frames (the bench's own, 0.25 um) round two such
-      positions at most one step further apart: ``d_truth = d_sensor + q_truth``.
-    * The ECU's x* is reported at 0.25 um (PositionRef) against 1 um (PosTarget): half of each,
-      ``d_ref``, on top for the figures against x*.
-    * A crossing time moves by the position difference over the speed at the crossing.
-
-    Returns:
-        (d_truth, d_ref) in m.
-    """
-    project, supplier = (cantools.database.load_file(str(p), strict=True) for p in (PROJECT_DBC, SUPPLIER_DBC))
-    assert _grid(project, "SENSOR_FRAME", "ChamberPressure") == _grid(supplier, "CSC_PosPress", "ChmbPress", 1e5)
-    assert _grid(project, "SENSOR_FRAME", "SupplyPressure") == _grid(supplier, "CSC_SupplyCoil", "SupplyPress", 1e3)
-    assert _grid(project, "VALVE_COMMAND", "CurrentDemand") == _grid(supplier, "CSC_ValveCmd", "VlvCurrReq", 1e-3)
-    assert _grid(project, "SHIFT_REQUEST", "ShiftTime") == _grid(supplier, "TCU_ClutchReq", "ShiftDur", 1e-3)
-    d_sensor = (_signal(project, "SENSOR_FRAME", "ClutchPosition").scale
-                + _signal(supplier, "CSC_PosPress", "ActStroke").scale * 1e-3) / 2
-    q_truth = _signal(project, "PLANT_TRUTH_1", "TruePosition").scale
-    d_ref = (_signal(project, "ECU_STATUS", "PositionRef").scale + _signal(supplier, "CSC_Status", "PosTarget").scale
-             * 1e-6) / 2
-    return d_sensor + q_truth, d_ref
-
-
 def truth(result) -> tuple[np.ndarray, np.ndarray]:
-    """(t, true position) from the run's PLANT_TRUTH_1 frames, decoded with cantools."""
-    db = cantools.database.load_file(str(PROJECT_DBC))
-    m = db.get_message_by_name("PLANT_TRUTH_1")
-    frames = [f for f in wire(result) if f.arbitration_id == m.frame_id and not f.is_extended_id]
-    t0 = wire(result)[0].timestamp
-    return (np.array([f.timestamp - t0 for f in frames]),
-            np.array([m.decode(f.data)["TruePosition"] for f in frames]))
-
-
-def speed_at(t: np.ndarray, x: np.ndarray, t_cross: float) -> float:
-    """|dx/dt| of the truth segment holding ``t_cross`` (the slope the crossing is interpolated on)."""
-    k = int(np.clip(np.searchsorted(t, t_cross), 1, t.size - 1))
-    return abs(x[k] - x[k - 1]) / (t[k] - t[k - 1])
-
-
-def crossing_speeds(result, shift: dict) -> dict[str, float]:
-    """The slowest speed at the crossings that make each time figure of a full shift."""
-    t, x = truth(result)
-    t_open = shift["t_request"] + shift["opening_time"]
-    t_close = shift["t_request"] + CLOSING_COMMAND_FRACTION["full"] * shift["T"] + shift["closing_time"]
-    mask = t >= shift["t_request"]
-    above = np.flatnonzero(np.diff((x[mask] > KISS_THRESHOLD).astype(int)) != 0)
-    kiss = [speed_at(t, x, t[mask][k] + 1e-9) for k in above]
-    assert len(kiss) >= 2 and np.interp(t_open, t, x) == pytest.approx(X_OPEN - OPEN_TOLERANCE, abs=1e-6)
-    assert np.interp(t_close, t, x) == pytest.approx(CLOSED_THRESHOLD, abs=1e-6)
-    return {"opening_time": speed_at(t, x, t_open), "closing_time": speed_at(t, x, t_close),
-            "traction_interruption": min(kiss), "kiss_crossings": len(kiss)}
+    return truth_position(wire(result))
 
 
 def test_supplier_catalogue_gives_the_project_metrics_within_quantisation(runs):
+    """The bound: tests/catalogues/compare.py (quantisation_bound, figure_bounds) says why."""
     d_truth, d_ref = quantisation_bound()
     assert d_truth == pytest.approx(1.0e-6) and d_ref == pytest.approx(0.625e-6)
     project, supplier = runs["project"].metrics["shifts"], runs["supplier-dbc"].metrics["shifts"]
     assert len(project) == len(supplier) == 2
     for ours, theirs in zip(project, supplier):
         assert ours["request_id"] == theirs["request_id"] and ours["T"] == theirs["T"]
-        for name in ("rms_error_vs_expected", "max_error_vs_expected"):
-            assert abs(ours[name] - theirs[name]) <= d_truth, name
-        for name in ("rms_error", "max_error"):
-            assert abs(ours[name] - theirs[name]) <= d_truth + d_ref, name
-        speeds = crossing_speeds(runs["project"], ours)
-        for name in ("opening_time", "closing_time"):
-            assert abs(ours[name] - theirs[name]) <= d_truth / speeds[name], name
-        # time above the kiss threshold: each of its crossings moves by at most d_truth / speed
-        bound = speeds["kiss_crossings"] * d_truth / speeds["traction_interruption"]
-        assert abs(ours["traction_interruption"] - theirs["traction_interruption"]) <= bound
         assert ours["passed"] and theirs["passed"]
+    assert differences_beyond_quantisation(project, supplier, wire(runs["project"])) == []
 
 
 def test_the_arxml_matrix_runs_bit_for_bit_as_the_dbc(runs):
