@@ -233,6 +233,7 @@ read -r up _ </proc/uptime
 echo "VCAN-TIER-GUEST-UP kernel=$(uname -r) uptime=${up}s"
 modprobe vcan || { echo "guest: modprobe vcan failed"; echo 3 >"$RES/pytest.rc"; exit 3; }
 ip link show "$CH" >/dev/null 2>&1 || ip link add dev "$CH" type vcan || exit 3
+ip link set "$CH" mtu 72 || exit 3   # CANFD_MTU (vcan's default, stated): the CAN FD catalogue's frames
 ip link set up "$CH" || exit 3
 ip -brief link show "$CH"
 cd "$REPO" || exit 3
