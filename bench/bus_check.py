@@ -16,6 +16,7 @@ The same assessment is written into the run's metrics (``bus_load``) and summary
 from __future__ import annotations
 
 from hil_common.bus import EMBEDDED_INTERFACE, BusSettings
+from hil_common.contract import load_database
 from hil_common.busload import DEFAULT_LOAD_LIMIT, bus_load, catalogue_bitrate, fd_messages
 from hil_common.errors import ConfigError, must_be
 
@@ -43,13 +44,23 @@ def real_bitrate(bus: dict, mapping, *, modelled: bool = False) -> tuple[int, in
     return nominal, data, where
 
 
-def assess(scenario, bus: dict, *, limit: float = DEFAULT_LOAD_LIMIT, modelled: bool = False,
+def assess(scenario, bus: dict, *, limit: float = DEFAULT_LOAD_LIMIT, modelled: bool | str | None = False,
            forced: bool = False) -> dict:
-    """The bus load of a run: per message and in total, at the bus's bitrate or, without one, the catalogue's."""
+    """The bus load of a run: per message and in total, at the bus's bitrate or, without one, the catalogue's.
+
+    ``modelled``: the lockstep bus-timing model's scope (``"ecu"``: only the ECU's traffic takes the
+    modelled wire, so only its messages load it; ``"all"`` or True: every message)."""
+    from bench.drivers import ecu_traffic
+
     mapping = scenario.mapping
-    real = real_bitrate(bus, mapping, modelled=modelled) if bus else None
+    real = real_bitrate(bus, mapping, modelled=bool(modelled)) if bus else None
     nominal, data, where = real if real is not None else (*catalogue_bitrate(mapping), None)
-    loads = bus_load(scenario.periods, nominal, mapping=mapping, data_bitrate=data)
+    periods = scenario.periods
+    if modelled == "ecu":
+        on_wire = set(ecu_traffic(mapping, load_database()))
+        periods = {name: period for name, period in periods.items() if name in on_wire}
+        where += "; the ECU's traffic only, as --bus-timing ecu models it"
+    loads = bus_load(periods, nominal, mapping=mapping, data_bitrate=data)
     total = sum(m.load for m in loads)
     if not bus:
         note = (f"the run's bus is not known: the load is computed at the catalogue's {nominal / 1e3:g} kbit/s for "
@@ -79,7 +90,7 @@ def check_fd(mapping, settings: BusSettings) -> None:
 
 
 def check_bus(scenario, settings: BusSettings, *, limit: float = DEFAULT_LOAD_LIMIT, force: bool = False,
-              modelled: bool = False) -> dict:
+              modelled: bool | str | None = False) -> dict:
     """Refuse a run the bus cannot carry (CAN FD frames on a classic bus, a load over ``limit``).
 
     Returns:

@@ -28,6 +28,7 @@ from hil_common.contract import ECU, PLANT, messages_received_by, messages_sent_
 from hil_common.embedded_bus import channel_of
 from hil_common.errors import BenchError, ConfigError, NodeFailure, RunInterrupted
 from hil_common.lockstep import LockstepMaster, LockstepScheduler, node_taker
+from hil_common.quantities import COMMANDS, REQUEST, SENSORS, STATUS
 from hil_common.realtime_gc import no_gc_pauses
 from hil_common.realtime_os import RealtimeOptions, apply, restore
 from hil_common.wire import WireModel
@@ -50,6 +51,15 @@ def bench_taker(bench, recorder) -> Callable:
             handle(msg, arrival_ns, int(msg.timestamp * 1e9))
 
     return take
+
+
+def ecu_traffic(mapping, own_db) -> list[str]:
+    """The messages the ECU sends or receives: the mapping's sensor, command, status and request
+    messages, and the bench's own messages the ECU receives (PLANT_STATUS), lockstep excluded."""
+    names = [spec.name for group in (SENSORS, COMMANDS, STATUS, REQUEST) for spec in mapping.messages_of(group)]
+    names += [m.name for m in messages_sent_by(ECU, own_db) + messages_received_by(ECU, own_db)
+              if m.name in mapping.catalogue.own and m.name not in mapping.messages]
+    return [n for n in dict.fromkeys(names) if not n.startswith("LOCKSTEP_")]
 
 
 # -- lockstep ---------------------------------------------------------------------------------
@@ -114,11 +124,11 @@ class LockstepDriver:
         bitrate = run.settings.config.get("bitrate")
         if bitrate is None:
             raise ConfigError("`--bus-timing` needs the bus's bitrate: give --bitrate (and --data-bitrate for CAN FD)")
-        deadlines = {run.codec[name].frame_id: period for name, period in run.periods.items() if name in run.codec.by_name}
+        catalogue = run.scenario.mapping.catalogue  # the ECU's catalogue joined with the bench's own messages
+        deadlines = {catalogue.message(name).frame_id: period for name, period in run.periods.items()}
         timed = None
         if self.bus_timing == "ecu":
-            ecu_traffic = messages_sent_by(ECU, run.codec.db) + messages_received_by(ECU, run.codec.db)
-            timed = {m.frame_id for m in ecu_traffic if not m.name.startswith("LOCKSTEP_")}
+            timed = {catalogue.message(name).frame_id for name in ecu_traffic(run.scenario.mapping, run.codec.db)}
         wire = WireModel(bitrate, run.settings.config.get("data_bitrate"), deadlines, timed)
         channel.use_wire(wire)
         return wire
@@ -128,8 +138,8 @@ class LockstepDriver:
         if self.wire is None:
             return None
         summary = self.wire.summary()
-        by_id = self.run.codec.by_id
-        summary["messages"] = {(by_id[i].name if i in by_id else hex(i)): t for i, t in summary["messages"].items()}
+        by_id = {m.frame_id: m.name for m in self.run.scenario.mapping.catalogue.messages}
+        summary["messages"] = {by_id.get(i, hex(i)): t for i, t in summary["messages"].items()}
         return summary
 
 

@@ -160,7 +160,7 @@ class Orchestrator:
             self._check_bus_timing()
         self.codec = Codec()
         self.bus_load = check_bus(scenario, settings, limit=options.bus_load_limit, force=options.force_bus_load,
-                                  modelled=self.bus_timing is not None)
+                                  modelled=self.bus_timing)
         self.periods = expected_periods(scenario, self.codec)
         self.tick_s = scenario.lockstep_tick_s if self.clock == "lockstep" else None
         # validates what the nodes check, on no bus yet

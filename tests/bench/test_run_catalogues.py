@@ -233,3 +233,29 @@ def test_fd_catalogue_refused_on_a_classic_bus_before_anything_starts(tmp_path, 
     err = capsys.readouterr().err
     assert "--fd" in err and "SENSOR_TRUTH" in err and err.strip().count("\n") == 0
     assert not (tmp_path / "cli").exists()
+
+
+def test_bus_timing_times_the_suppliers_frames(tmp_path):
+    """--bus-timing ecu on the supplier's catalogue: its 29-bit frames take the wire (a classic frame
+    with a 29-bit id and 8 bytes: 67 + 64 bits and at most floor((54 + 64 - 1) / 4) = 29 stuff bits,
+    160 bits = 320 us at 500 kbit/s); the bench's own truth frames, on a channel of their own, do not
+    load it."""
+    data = {"name": "timed", "lead_in": 0.02, "plant": {"pipeline": "short-rigid", "sensor_period": 0.01,
+                                                        "truth_period": 0.01},
+            "ecu": {"Ts": 0.01, "status_period": 0.005}, "shift": [{"command": "full", "T": 0.25, "dwell": 0.05}],
+            "catalogue": CATALOGUES["supplier-dbc"]}
+    settings = BusSettings({**embedded_settings().config, "bitrate": 500_000}, source="command line")
+    result = Orchestrator(from_dict(data), settings, RunOptions(logs_dir=tmp_path, bus_timing="ecu")).run()
+    assert result.passed, result.error
+    db = cantools.database.load_file(str(SUPPLIER_DBC), strict=True)
+    timing = result.metrics["bus_timing"]
+    assert set(timing["timed"]) == {m.frame_id for m in db.messages} | {0x202}  # and the bench's PLANT_STATUS
+    for m in db.messages:
+        t = timing["messages"][m.name]
+        assert t["delivered"] > 0 and t["missed"] == 0, m.name
+        assert t["latency_mean_s"] - t["delay_mean_s"] == pytest.approx(160 / 500e3, abs=1e-9), m.name
+    load = result.metrics["bus_load"]
+    assert "PLANT_TRUTH_1" not in load["messages"] and "CSC_PosPress" in load["messages"]
+    assert load["checked"] and "--bus-timing ecu" in load["note"]
+    # sensors 2 x 10 ms, command 10 ms, status 5 ms, 160 bits each; PLANT_STATUS 135 bits every 10 ms
+    assert load["total"] == pytest.approx((3 * 160 / 0.01 + 160 / 0.005 + 135 / 0.01) / 500e3)
