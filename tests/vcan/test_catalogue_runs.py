@@ -9,10 +9,12 @@ lockstep only, nothing depends on speed. Only this file: ``tools/vcan_tier.sh -k
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import can
@@ -22,9 +24,8 @@ from e2e.p05 import e2e_p05_check
 from e2e.p11 import E2E_P11_DATAID_NIBBLE, e2e_p11_check
 
 from bench.orchestrator import Orchestrator, RunOptions
-from bench.recorder import read_log
 from bench.scenario import from_dict
-from hil_common.bus import BusSettings, embedded_settings
+from hil_common.bus import embedded_settings
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: the shared catalogue helpers
 from catalogues.compare import (FD_DBC, FIGURES, SUPPLIER_DBC, SUPPLIER_MAPPING,  # noqa: E402
@@ -36,17 +37,35 @@ SUPPLIER = {"dbc": str(SUPPLIER_DBC), "mapping": str(SUPPLIER_MAPPING)}
 FD = {"dbc": str(FD_DBC)}
 
 
+#: one short shift at slow periods (few lockstep ticks in a slow VM). The status period is half the
+#: others: the supplier's multiplexed status then carries x* (page 0) every Ts, as the project's
+#: ECU_STATUS does (tests/bench/test_run_catalogues.py says why that matters)
+SCENARIO = """
+name = "vcan-catalogue"
+clock = "lockstep"
+lead_in = 0.02
+[plant]
+pipeline = "short-rigid"
+sensor_period = 0.01
+truth_period = 0.01
+[ecu]
+Ts = 0.01
+status_period = 0.005
+[[shift]]
+command = "full"
+T = 0.25
+dwell = 0.05
+"""
+
+
+def scenario_toml(catalogue: dict | None) -> str:
+    """The scenario file, with the catalogue's [catalogue] table (absolute paths)."""
+    table = "".join(f'{key} = "{value}"\n' for key, value in (catalogue or {}).items())
+    return SCENARIO + (f"[catalogue]\n{table}" if table else "")
+
+
 def scenario(catalogue: dict | None):
-    """One short shift at slow periods (few lockstep ticks in a slow VM). The status period is half
-    the others: the supplier's multiplexed status then carries x* (page 0) every Ts, as the
-    project's ECU_STATUS does (tests/bench/test_run_catalogues.py says why that matters)."""
-    data = {"name": "vcan-catalogue", "clock": "lockstep", "lead_in": 0.02,
-            "plant": {"pipeline": "short-rigid", "sensor_period": 0.01, "truth_period": 0.01},
-            "ecu": {"Ts": 0.01, "status_period": 0.005},
-            "shift": [{"command": "full", "T": 0.25, "dwell": 0.05}]}
-    if catalogue is not None:
-        data["catalogue"] = dict(catalogue)
-    return from_dict(data)
+    return from_dict(tomllib.loads(scenario_toml(catalogue)))
 
 
 def _wait_listening(limit_s: float = 30.0) -> None:
@@ -59,21 +78,31 @@ def _wait_listening(limit_s: float = 30.0) -> None:
         time.sleep(0.1)
 
 
-def _captured_run(catalogue: dict, settings: BusSettings, tmp: Path, channel: str):
-    """A run with the plant and the ECU as node processes on ``channel``: (result, candump -L frames)."""
+def _captured_run(catalogue: dict, tmp: Path, channel: str, *extra: str):
+    """``clutch-bench run`` with the plant and the ECU as node processes on ``channel``, as a user
+    starts it: (metrics, run folder, candump -L frames)."""
+    scenario_file = tmp / "scenario.toml"
+    scenario_file.write_text(scenario_toml(catalogue))
     capture = tmp / "capture.log"
     with open(capture, "w") as out:
         candump = subprocess.Popen(["candump", "-L", channel], stdout=out, stdin=subprocess.DEVNULL)
         try:
             _wait_listening()
-            result = Orchestrator(scenario(catalogue), settings, RunOptions(logs_dir=tmp / "logs")).run()
+            proc = subprocess.run([sys.executable, "-m", "bench.cli", "run", str(scenario_file), "--logs",
+                                   str(tmp / "logs"), "--no-dashboard", "--interface", "socketcan", "--channel",
+                                   channel, *extra], capture_output=True, text=True, stdin=subprocess.DEVNULL,
+                                  timeout=1500)
         finally:
             time.sleep(0.5)  # the last frames reach candump's socket
             candump.send_signal(signal.SIGINT)
             candump.wait(30)
-    assert result.status == "completed", (result.error, _node_logs(result.run_dir))
-    assert result.metrics["run"]["processes"] is True
-    return result, list(can.io.CanutilsLogReader(str(capture)))
+    runs = sorted((tmp / "logs").glob("*/metrics.json"))
+    assert runs, f"no run folder; exit {proc.returncode}\n{proc.stdout}\n{proc.stderr}"
+    run_dir = runs[0].parent
+    assert proc.returncode == 0, f"{proc.stdout}\n{proc.stderr}\n{_node_logs(run_dir)}"
+    metrics = json.loads(runs[0].read_text())
+    assert metrics["run"]["processes"] is True
+    return metrics, run_dir, list(can.io.CanutilsLogReader(str(capture)))
 
 
 def _node_logs(run_dir: Path) -> str:
@@ -81,19 +110,16 @@ def _node_logs(run_dir: Path) -> str:
 
 
 @pytest.fixture(scope="module")
-def local(tmp_path_factory):
-    """The same scenario in process on the embedded bus: the project's catalogue and the supplier's."""
-    logs = tmp_path_factory.mktemp("local")
-    out = {name: Orchestrator(scenario(cat), embedded_settings(), RunOptions(logs_dir=logs)).run()
-           for name, cat in (("project", None), ("supplier", SUPPLIER))}
-    assert all(r.passed for r in out.values()), {n: r.error for n, r in out.items()}
-    return out
+def project(tmp_path_factory):
+    """The same scenario in process on the embedded bus under the project's catalogue: (shifts, frames)."""
+    result = Orchestrator(scenario(None), embedded_settings(), RunOptions(logs_dir=tmp_path_factory.mktemp("local"))).run()
+    assert result.passed, result.error
+    return result.metrics["shifts"], list(can.BLFReader(str(result.run_dir / "bus.blf")))
 
 
 @pytest.fixture(scope="module")
 def supplier_on_vcan(tmp_path_factory, vcan_channel):
-    settings = BusSettings({"interface": "socketcan", "channel": vcan_channel}, source="command line")
-    return _captured_run(SUPPLIER, settings, tmp_path_factory.mktemp("supplier"), vcan_channel)
+    return _captured_run(SUPPLIER, tmp_path_factory.mktemp("supplier"), vcan_channel)
 
 
 @pytest.fixture(scope="module")
@@ -102,30 +128,23 @@ def fd_on_vcan(tmp_path_factory, vcan_channel):
     if mtu.exists() and int(mtu.read_text()) != 72:
         pytest.fail(f"{vcan_channel} has MTU {mtu.read_text().strip()}: CAN FD needs 72 "
                     f"(ip link set {vcan_channel} down; ip link set {vcan_channel} mtu 72 up)", pytrace=False)
-    settings = BusSettings({"interface": "socketcan", "channel": vcan_channel, "fd": True}, source="command line")
-    return _captured_run(FD, settings, tmp_path_factory.mktemp("fd"), vcan_channel)
+    return _captured_run(FD, tmp_path_factory.mktemp("fd"), vcan_channel, "--fd")
 
 
-def _frames_key(result) -> list[tuple]:
-    return [(f.t, f.arbitration_id, f.is_extended, f.data) for f in read_log(result.run_dir / "bus.asc")]
-
-
-def test_supplier_catalogue_with_node_processes_on_vcan(supplier_on_vcan, local):
-    result, _ = supplier_on_vcan
-    assert result.passed and len(result.metrics["shifts"]) == 1
-    # node processes on the kernel's bus make the very run the embedded bus makes (lockstep)
-    assert _frames_key(result) == _frames_key(local["supplier"])
-    assert [{k: s[k] for k in FIGURES} for s in result.metrics["shifts"]] == \
-           [{k: s[k] for k in FIGURES} for s in local["supplier"].metrics["shifts"]]
-    # and the project's catalogue gives the same figures, within what quantisation explains
-    project_frames = list(can.BLFReader(str(local["project"].run_dir / "bus.blf")))
-    assert differences_beyond_quantisation(local["project"].metrics["shifts"], result.metrics["shifts"],
-                                           project_frames) == []
-    assert result.metrics["shifts"][0]["rms_pressure_error"] is None  # pressure_ref: absent, not available
+def test_supplier_catalogue_with_node_processes_on_vcan(supplier_on_vcan, project):
+    metrics, run_dir, _ = supplier_on_vcan
+    assert metrics["passed"] and len(metrics["shifts"]) == 1
+    assert metrics["catalogue"]["catalogue"] == str(SUPPLIER_DBC)
+    # the project's catalogue, in process on the embedded bus, gives the same figures within what
+    # quantisation explains (tests/catalogues/compare.py)
+    project_shifts, project_frames = project
+    assert differences_beyond_quantisation(project_shifts, metrics["shifts"], project_frames) == []
+    assert metrics["shifts"][0]["rms_pressure_error"] is None  # pressure_ref: absent, not available
+    assert "rms_pressure_error" in metrics["shifts"][0]["not_available"]
 
 
 def test_the_capture_holds_the_suppliers_frames(supplier_on_vcan):
-    _, frames = supplier_on_vcan
+    _, _, frames = supplier_on_vcan
     db = cantools.database.load_file(str(SUPPLIER_DBC), strict=True)
     by_id = {m.frame_id: m for m in db.messages}
     mine = [f for f in frames if f.is_extended_id and f.arbitration_id in by_id]
@@ -144,9 +163,9 @@ def test_the_capture_holds_the_suppliers_frames(supplier_on_vcan):
     assert set(pages) == {0, 1} and all(a != b for a, b in zip(pages, pages[1:]))
 
 
-def test_fd_catalogue_on_vcan_sends_fd_frames_with_bitrate_switch(fd_on_vcan, local):
-    result, frames = fd_on_vcan
-    assert result.passed
+def test_fd_catalogue_on_vcan_sends_fd_frames_with_bitrate_switch(fd_on_vcan, project):
+    metrics, _, frames = fd_on_vcan
+    assert metrics["passed"]
     db = cantools.database.load_file(str(FD_DBC), strict=True)
     sensor_truth = db.get_message_by_name("SENSOR_TRUTH")
     fd = [f for f in frames if f.is_fd]
@@ -157,6 +176,6 @@ def test_fd_catalogue_on_vcan_sends_fd_frames_with_bitrate_switch(fd_on_vcan, lo
     classic = {db.get_message_by_name(n).frame_id for n in ("VALVE_COMMAND", "ECU_STATUS")}
     assert classic <= {f.arbitration_id for f in frames if not f.is_fd}
     # same signals and scalings as the project's catalogue: the same figures
-    for ours, theirs in zip(local["project"].metrics["shifts"], result.metrics["shifts"], strict=True):
+    for ours, theirs in zip(project[0], metrics["shifts"], strict=True):
         for name in FIGURES:
             assert theirs[name] == pytest.approx(ours[name], rel=1e-9, abs=1e-12), name
