@@ -1,7 +1,8 @@
 """Before a run: can the bus carry the ECU's catalogue at the scenario's rates?
 
-* CAN FD: a catalogue with CAN FD frames needs a bus opened for them (``--fd``) unless it is the
-  embedded bus, which carries any frame.
+* CAN FD: a catalogue with CAN FD frames needs a bus opened for them (``--fd``), the embedded bus
+  too: its handles are classic unless opened with ``fd`` (as a SocketCAN socket is), and a node
+  sending an FD frame on one would fail in the middle of the run.
 * Bus load: on a bus with a real bitrate (a hardware interface, or a lockstep run with the
   bus-timing model) the load of the run's periodic messages, at their periods and with worst-case
   bit stuffing (:mod:`hil_common.busload`), must stay within the limit (default 70%); a run that
@@ -15,6 +16,7 @@ The same assessment is written into the run's metrics (``bus_load``) and summary
 from __future__ import annotations
 
 from hil_common.bus import EMBEDDED_INTERFACE, BusSettings
+from hil_common.contract import load_database
 from hil_common.busload import DEFAULT_LOAD_LIMIT, bus_load, catalogue_bitrate, fd_messages
 from hil_common.errors import ConfigError, must_be
 
@@ -42,13 +44,23 @@ def real_bitrate(bus: dict, mapping, *, modelled: bool = False) -> tuple[int, in
     return nominal, data, where
 
 
-def assess(scenario, bus: dict, *, limit: float = DEFAULT_LOAD_LIMIT, modelled: bool = False,
+def assess(scenario, bus: dict, *, limit: float = DEFAULT_LOAD_LIMIT, modelled: bool | str | None = False,
            forced: bool = False) -> dict:
-    """The bus load of a run: per message and in total, at the bus's bitrate or, without one, the catalogue's."""
+    """The bus load of a run: per message and in total, at the bus's bitrate or, without one, the catalogue's.
+
+    ``modelled``: the lockstep bus-timing model's scope (``"ecu"``: only the ECU's traffic takes the
+    modelled wire, so only its messages load it; ``"all"`` or True: every message)."""
+    from bench.drivers import ecu_traffic
+
     mapping = scenario.mapping
-    real = real_bitrate(bus, mapping, modelled=modelled) if bus else None
+    real = real_bitrate(bus, mapping, modelled=bool(modelled)) if bus else None
     nominal, data, where = real if real is not None else (*catalogue_bitrate(mapping), None)
-    loads = bus_load(scenario.periods, nominal, mapping=mapping, data_bitrate=data)
+    periods = scenario.periods
+    if modelled == "ecu":
+        on_wire = set(ecu_traffic(mapping, load_database()))
+        periods = {name: period for name, period in periods.items() if name in on_wire}
+        where += "; the ECU's traffic only, as --bus-timing ecu models it"
+    loads = bus_load(periods, nominal, mapping=mapping, data_bitrate=data)
     total = sum(m.load for m in loads)
     if not bus:
         note = (f"the run's bus is not known: the load is computed at the catalogue's {nominal / 1e3:g} kbit/s for "
@@ -65,20 +77,20 @@ def assess(scenario, bus: dict, *, limit: float = DEFAULT_LOAD_LIMIT, modelled: 
 
 
 def check_fd(mapping, settings: BusSettings) -> None:
-    """Refuse a catalogue with CAN FD frames on a shared bus not opened for them (``--fd``).
+    """Refuse a catalogue with CAN FD frames on a bus not opened for them (``--fd``), before it starts.
 
     Raises:
         ConfigError: naming the option, the catalogue and its FD messages.
     """
     fd = fd_messages(mapping)
-    if fd and not settings.is_embedded and not settings.config.get("fd"):
+    if fd and not settings.config.get("fd"):
         raise ConfigError(must_be("--fd", f"given: the catalogue {mapping.catalogue.ecu.path.name} sends CAN FD frames "
                                   f"({', '.join(fd)}) and the bus {settings.interface} is opened for classic CAN",
                                   "no --fd", literal=True))
 
 
 def check_bus(scenario, settings: BusSettings, *, limit: float = DEFAULT_LOAD_LIMIT, force: bool = False,
-              modelled: bool = False) -> dict:
+              modelled: bool | str | None = False) -> dict:
     """Refuse a run the bus cannot carry (CAN FD frames on a classic bus, a load over ``limit``).
 
     Returns:

@@ -167,7 +167,7 @@ class Orchestrator:
                         all_hosted=not (self.processes or self.attached), bus_timing=self.bus_timing is not None)
         self.codec = Codec()
         self.bus_load = check_bus(scenario, settings, limit=options.bus_load_limit, force=options.force_bus_load,
-                                  modelled=self.bus_timing is not None)
+                                  modelled=self.bus_timing)
         self.periods = expected_periods(scenario, self.codec)
         self.tick_s = scenario.lockstep_tick_s if self.clock == "lockstep" else None
         # validates what the nodes check, on no bus yet
