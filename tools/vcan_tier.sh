@@ -27,7 +27,8 @@
 #   VCAN_TIER_KERNEL=/boot/vmlinuz-X  guest kernel (default: newest with vcan.ko)
 #   VCAN_TIER_TESTS="tests/vcan/test_slcan.py"  the test files or node ids to run (paths from the
 #                                 repo root, space-separated; default: tests/vcan, the whole tier)
-#   VCAN_TIER_TIMEOUT=1200        seconds for the whole VM run
+#   VCAN_TIER_TIMEOUT=2700        seconds for the whole VM run (the tier took 15-25 min on a loaded
+#                                 2-core machine without KVM: Python runs ~11x slower in the guest)
 #   VCAN_TIER_MEMORY=2G  VCAN_TIER_CPUS=2
 #   VCAN_TIER_KVM=0               1 = try KVM (default off: TCG always works;
 #                                 /dev/kvm can exist yet hang, as on our CI)
@@ -41,7 +42,7 @@ REPO=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)
 MODE=${VCAN_TIER_MODE:-auto}
 CHANNEL=${VCAN_CHANNEL:-vcan0}
 RESULTS=${VCAN_TIER_RESULTS:-$REPO/.vcan-results}
-TIMEOUT=${VCAN_TIER_TIMEOUT:-1200}
+TIMEOUT=${VCAN_TIER_TIMEOUT:-2700}
 MEMORY=${VCAN_TIER_MEMORY:-2G}
 CPUS=${VCAN_TIER_CPUS:-2}
 KVM=${VCAN_TIER_KVM:-0}
