@@ -11,8 +11,8 @@ import numpy as np
 from numba import njit
 
 # state vector
-S_X_PREV, S_V, S_DI, S_N_X, S_N_P2, S_N_PS, S_N_I, S_N_SPRING, S_N_TRACK, S_N_CURRENT = range(10)
-N_STATE = 10
+S_X_PREV, S_V, S_DI, S_N_X, S_N_P2, S_N_PS, S_N_I, S_N_SPRING, S_N_TRACK, S_N_CURRENT, S_DEMAND_PREV = range(11)
+N_STATE = 11
 # parameter vector: the sample-time constants, the thresholds and the codes (soft_ecu.diagnostics)
 PARAMS = ("TS", "A", "B", "AV", "AI", "N_PLAUS", "N_TRACK", "N_CURRENT", "JUMP", "X_TOP",
           "POSITION_MIN_M", "POSITION_MAX_M", "P2_MIN_PA", "P2_ABOVE_PS_PA", "SUPPLY_HIGH_PA", "CURRENT_MIN_A",
@@ -29,6 +29,7 @@ def new_state() -> np.ndarray:
     """A state vector at rest (no previous sample)."""
     st = np.zeros(N_STATE)
     st[S_X_PREV] = np.nan
+    st[S_DEMAND_PREV] = np.nan
     return st
 
 
@@ -73,13 +74,20 @@ def step(st, prm, tab, x, p2, ps, i, i_demand, p2_ref, controlling):
         if fault == 0 and st[S_N_TRACK] >= prm[P_N_TRACK]:
             fault = int(prm[K_TRACK])
         if i == i and st[S_N_I] == 0.0:  # a reading out of range is CURRENT_RANGE's, not the coil's
-            st[S_DI] += prm[P_AI] * (i - i_demand - st[S_DI])
+            # the reading may be a sample older than the demand in force (a sensor frame that crossed
+            # the bus after the sample instant): the nearer of the last two demands counts
+            error = i - i_demand
+            previous = st[S_DEMAND_PREV]
+            if previous == previous and abs(i - previous) < abs(error):
+                error = i - previous
+            st[S_DI] += prm[P_AI] * (error - st[S_DI])
             st[S_N_CURRENT] = st[S_N_CURRENT] + 1.0 if abs(st[S_DI]) > prm[P_I_ERR] else 0.0
             if fault == 0 and st[S_N_CURRENT] >= prm[P_N_CURRENT]:
                 fault = int(prm[K_CURRENT])
     else:
         st[S_N_SPRING] = st[S_N_TRACK] = st[S_N_CURRENT] = 0.0
         st[S_DI] = 0.0
+    st[S_DEMAND_PREV] = i_demand
     if st[S_N_PS] >= n_range:
         return fault + 256 * int(prm[K_PS_HIGH])
     if st[S_N_I] >= n_range:

@@ -52,6 +52,7 @@ def test_plant_process_on_an_slcan_serial_device_serves_a_lockstep_shift(tmp_pat
     stop = threading.Event()
     settings = embedded_settings()
     adapter = bus = plant = None
+    threads: list[threading.Thread] = []
     try:
         far_end, device = bridge.stdout.readline().split()
         adapter = can.Bus(interface="slcan", channel=far_end, sleep_after_open=0)
@@ -75,6 +76,8 @@ def test_plant_process_on_an_slcan_serial_device_serves_a_lockstep_shift(tmp_pat
         assert result.metrics["shifts"] == local.metrics["shifts"]  # nothing lost or changed on the serial line
     finally:
         stop.set()
+        for t in threads:  # the forwarders end before the handles they read close under them
+            t.join(5)
         if plant is not None and plant.poll() is None:
             plant.kill()
         if adapter is not None:
