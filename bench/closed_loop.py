@@ -1,6 +1,6 @@
 """The closed loop as one compiled call: a whole gear shift with no Python per step.
 
-:func:`batch_benchmark_shift` runs MODEL.md 8.1's benchmark shift like
+:func:`batch_benchmark_shift` runs docs/model.md 8.1's benchmark shift like
 :func:`bench.offline.benchmark_shift` (the per-sample reference, which calls ``Plant.advance``
 and ``ClutchEcu.sample``), with the same two compiled functions those call and in the order of
 the lockstep phase schedule (:data:`LOOP_SCHEDULE`, from the nodes' own ``PHASE``, the schedule
@@ -345,5 +345,5 @@ def _raise_for(status: np.ndarray, grid: float) -> None:
 
 
 def batch_benchmark_shift(config: PlantConfig, Ts: float, T: float, **kwargs) -> OfflineResult:
-    """MODEL.md 8.1's benchmark, as :func:`bench.offline.benchmark_shift`, in one compiled call."""
+    """docs/model.md 8.1's benchmark, as :func:`bench.offline.benchmark_shift`, in one compiled call."""
     return batch_closed_loop(config, Ts, T, BENCHMARK_T0 + T + BENCHMARK_TAIL, **kwargs)

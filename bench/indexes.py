@@ -1,8 +1,8 @@
-"""Performance indexes of a gear shift (MODEL.md 8.2), from sampled signals.
+"""Performance indexes of a gear shift (docs/model.md 8.2), from sampled signals.
 
 The same functions serve the offline closed loop and the bench's on-bus metrics.
 
-Thresholds, from MODEL.md's stroke (x_open = 8 mm, kiss point 4.5 mm):
+Thresholds, from docs/model.md's stroke (x_open = 8 mm, kiss point 4.5 mm):
     * opening time: from the start of the movement t0 until x first reaches x_open - 0.2 mm;
     * closing time: from the closing command (t0 + 0.45 T for a full shift, t0 for a close
       request) until x <= 0.2 mm;

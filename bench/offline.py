@@ -26,8 +26,8 @@ from soft_ecu.design_model import DesignModel
 from soft_ecu.ecu_logic import ClutchEcu, ShiftCommand
 from soft_ecu.gains import Gains
 
-RECORD_PERIOD_S = 1e-4  #: MODEL.md 8.2 samples the error every 0.1 ms
-BENCHMARK_T0 = 0.05  #: MODEL.md 8.1
+RECORD_PERIOD_S = 1e-4  #: docs/model.md 8.2 samples the error every 0.1 ms
+BENCHMARK_T0 = 0.05  #: docs/model.md 8.1
 BENCHMARK_TAIL = 0.15
 _KIND = {ShiftCommand.FULL_SHIFT: "full", ShiftCommand.OPEN: "open", ShiftCommand.CLOSE: "close"}
 
@@ -167,6 +167,6 @@ def evaluate_shifts(trace: Trace, starts: list[tuple[ShiftRequest, float]]) -> O
 
 
 def benchmark_shift(config: PlantConfig, Ts: float, T: float, **kwargs) -> OfflineResult:
-    """MODEL.md 8.1's benchmark: one full shift of time T from t0 = 0.05 s, until t0 + T + 0.15 s."""
+    """docs/model.md 8.1's benchmark: one full shift of time T from t0 = 0.05 s, until t0 + T + 0.15 s."""
     request = ShiftRequest(BENCHMARK_T0, ShiftCommand.FULL_SHIFT, T)
     return run_closed_loop(config, Ts, [request], BENCHMARK_T0 + T + BENCHMARK_TAIL, **kwargs)

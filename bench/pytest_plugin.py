@@ -60,7 +60,7 @@ class BenchRun:
 
     @property
     def shifts(self) -> list[dict]:
-        """Per-shift figures (MODEL.md 8.2 indexes, verdicts), in request order."""
+        """Per-shift figures (docs/model.md 8.2 indexes, verdicts), in request order."""
         return self.metrics.get("shifts", [])
 
     @property

@@ -12,7 +12,7 @@ built-in scenario instead)::
     mapping = "supplier_ecu.toml"      # which of its signals carries each quantity (dbc/mappings/)
     [plant]
     pipeline = "short-rigid"           # short-rigid, long-rigid, short-flexible, long-flexible
-    ps = 5.0e6                         # any PlantConfig field of MODEL.md section 3, SI units
+    ps = 5.0e6                         # any PlantConfig field of docs/model.md section 3, SI units
     l = 0.8                            # (l and beta_e override the preset's line)
     sensor_period = 0.001              # s, every sensor message (default: each one's catalogue period)
     truth_period = 0.001               # s, every truth message (default: the catalogue's, 1 ms)

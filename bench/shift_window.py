@@ -1,6 +1,6 @@
 """One shift's samples, from its request to the next, reduced to its figures in bounded memory.
 
-A shift's figures (MODEL.md 8.2, :mod:`bench.indexes`) need the true position with the ECU's
+A shift's figures (docs/model.md 8.2, :mod:`bench.indexes`) need the true position with the ECU's
 reference held at its instants, and the chamber pressure with its reference, from the request
 until the next request (or the end of the record). The tracking window ends after
 ``DURATION_FRACTION * T``; past it only the first crossings not found yet and the traction

@@ -1,4 +1,4 @@
-"""The paper's benchmark (MODEL.md 8.1-8.3) on the full-order plant, offline: rms tracking error for the
+"""The paper's benchmark (docs/model.md 8.1-8.3) on the full-order plant, offline: rms tracking error for the
 four pipelines, T = 0.25/0.7/1.3 s and Ts = 0.2/2/5/10 ms, the headline pair and the timings at T = 0.7 s,
 computed by the batch closed loop (``bench.closed_loop``, one compiled call per shift); then the speed
 figures beside their floors (issue 13): the batch loop against the per-sample loop, the 48-case grid on
@@ -40,7 +40,7 @@ def grid_figures(case):
 
 
 def print_tables(results) -> None:
-    print("rms tracking error [mm] over [t0, t0+T] (max |e| in brackets), full-order plant, gains of MODEL.md 7.8")
+    print("rms tracking error [mm] over [t0, t0+T] (max |e| in brackets), full-order plant, gains of docs/model.md 7.8")
     print(f"{'pipeline':<15} {'Ts [ms]':>7} " + " ".join(f"{'T=' + str(T) + ' s':>16}" for T in SHIFT_TIMES))
     for pipe in PIPELINES:
         for Ts in SAMPLING:

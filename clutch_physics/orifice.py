@@ -1,4 +1,4 @@
-"""The orifice law (MODEL.md 2.4, eq. 3) and its closed form in series with a resistance (2.6).
+"""The orifice law (docs/model.md 2.4, eq. 3) and its closed form in series with a resistance (2.6).
 
     q = K sgn(delta) sqrt|delta|,          K = Cd A sqrt(2/rho)
     q = K sqrt(delta - R q)   ->   g(K, R, delta) = sgn(delta) 2 K^2 |delta| / (K^2 R + sqrt(K^4 R^2 + 4 K^2 |delta|))
@@ -32,7 +32,7 @@ def orifice_flow(K, delta):
 
 @njit(cache=True, inline="always", error_model="numpy")
 def orifice_series(K, R, delta):
-    """Flow through an orifice K in series with resistance R under drop delta (MODEL.md 2.6).
+    """Flow through an orifice K in series with resistance R under drop delta (docs/model.md 2.6).
 
     Cancellation-free; tends to delta/R for small |delta| and to eq. (3) for R = 0.
     """

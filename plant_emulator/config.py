@@ -1,4 +1,4 @@
-"""Plant parameters (MODEL.md section 3) as one validated, frozen dataclass.
+"""Plant parameters (docs/model.md section 3) as one validated, frozen dataclass.
 
 All values are SI. Tables are ``((x values...), (y values...))`` tuples, piecewise
 linear and clamped outside their range; they can be replaced by a user's own tables
@@ -16,13 +16,13 @@ import numpy as np
 from clutch_physics.nominal import AD_TABLE, AF_TABLE, F0_TABLE, FC_TABLE, LINE_PRESETS, NOMINAL, PRESET_ALIASES
 from clutch_physics.nominal import Table
 
-#: The nominal tables of MODEL.md 3.3-3.4 (shared with the soft ECU through ``clutch_physics``).
+#: The nominal tables of docs/model.md 3.3-3.4 (shared with the soft ECU through ``clutch_physics``).
 AF_TABLE_DEFAULT: Table = AF_TABLE
 AD_TABLE_DEFAULT: Table = AD_TABLE
 F0_TABLE_DEFAULT: Table = F0_TABLE
 FC_TABLE_DEFAULT: Table = FC_TABLE
 
-#: Pipeline configurations of MODEL.md 3.6 (line length l [m], line bulk modulus beta_e [Pa]),
+#: Pipeline configurations of docs/model.md 3.6 (line length l [m], line bulk modulus beta_e [Pa]),
 #: by full name and by alias.
 PIPELINE_PRESETS: dict[str, dict[str, float]] = {
     name: {"l": l, "beta_e": beta_e} for name, (l, beta_e) in LINE_PRESETS.items()}
@@ -36,7 +36,7 @@ _NON_NEGATIVE = ("b", "F0", "bv")
 
 @dataclass(frozen=True)
 class PlantConfig:
-    """Every parameter of the full-order plant model (MODEL.md section 3), SI units.
+    """Every parameter of the full-order plant model (docs/model.md section 3), SI units.
 
     Attributes:
         m: Actuator moving mass [kg].
@@ -163,7 +163,7 @@ class PlantConfig:
     # ----------------------------------------------------------------- construction
     @classmethod
     def from_preset(cls, name: str, **overrides: Any) -> "PlantConfig":
-        """Build a configuration from a pipeline preset of MODEL.md 3.6.
+        """Build a configuration from a pipeline preset of docs/model.md 3.6.
 
         Args:
             name: "short-rigid", "long-rigid", "short-flexible", "long-flexible" or
@@ -274,7 +274,7 @@ class PlantConfig:
 
     @property
     def d_ff(self) -> float:
-        """Steady-state correction feed-through d = 1 - S_n (MODEL.md 2.5.3)."""
+        """Steady-state correction feed-through d = 1 - S_n (docs/model.md 2.5.3)."""
         return 1.0 - float(np.sum(self.sigma / self.kappa))
 
     @property
@@ -284,7 +284,7 @@ class PlantConfig:
 
     @property
     def p2_rest(self) -> float:
-        """Rest chamber pressure f_bar(0)/A (MODEL.md 2.8) [Pa]."""
+        """Rest chamber pressure f_bar(0)/A (docs/model.md 2.8) [Pa]."""
         return self.f_bar(0.0) / self.A
 
     @property

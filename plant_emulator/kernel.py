@@ -1,4 +1,4 @@
-"""Fixed-step plant kernel (MODEL.md 5.2), compiled with numba.
+"""Fixed-step plant kernel (docs/model.md 5.2), compiled with numba.
 
 ``advance_kernel`` is a pure function of flat float64 arrays, in the style of
 scipy's ``rk_step``: it takes the state vector, the held current demand, the
@@ -115,7 +115,7 @@ def line_table(line: DiscreteLine) -> np.ndarray:
 
 
 def rest_state(cfg: PlantConfig, n_state: int) -> np.ndarray:
-    """Rest equilibrium of MODEL.md 2.8 as a kernel state vector."""
+    """Rest equilibrium of docs/model.md 2.8 as a kernel state vector."""
     st = np.zeros(n_state)
     p2 = cfg.p2_rest
     st[S_P2] = p2

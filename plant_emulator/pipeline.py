@@ -1,4 +1,4 @@
-"""Dissipative modal pipeline model (MODEL.md 2.5) and its exact ZOH discretisation.
+"""Dissipative modal pipeline model (docs/model.md 2.5) and its exact ZOH discretisation.
 
 State z = [pi_1..pi_n, eta_1..eta_n], input u = [p2, q1], output [p1, q2].
 The steady-state correction is the residual-mode feed-through of 2.5.3,
@@ -25,7 +25,7 @@ class LineModel(NamedTuple):
 
 
 class DiscreteLine(NamedTuple):
-    """ZOH discretisation over one step h plus the one-step quantities of MODEL.md 5.2."""
+    """ZOH discretisation over one step h plus the one-step quantities of docs/model.md 5.2."""
 
     Phi: np.ndarray      #: expm(Ap*h)
     Gamma: np.ndarray    #: int_0^h expm(Ap*tau) dtau * Bp, columns (p2, q1)
@@ -36,7 +36,7 @@ class DiscreteLine(NamedTuple):
 
 
 def modal_line(cfg: PlantConfig) -> LineModel:
-    """Build (Ap, Bp, Cp, Dp) of MODEL.md 2.5.2 with the correction of 2.5.3."""
+    """Build (Ap, Bp, Cp, Dp) of docs/model.md 2.5.2 with the correction of 2.5.3."""
     n = cfg.n_modes
     kappa, sigma = cfg.kappa, cfg.sigma
     Ap = np.zeros((2 * n, 2 * n))
@@ -93,7 +93,7 @@ def discretise(cfg: PlantConfig, h: float | None = None) -> DiscreteLine:
 
 
 def rest_modes(cfg: PlantConfig, p2: float) -> np.ndarray:
-    """Modal state at rest with uniform pressure p2 and no flow (MODEL.md 2.8)."""
+    """Modal state at rest with uniform pressure p2 and no flow (docs/model.md 2.8)."""
     return np.concatenate([cfg.sigma * p2 / cfg.kappa, np.zeros(cfg.n_modes)])
 
 
@@ -118,7 +118,7 @@ def state_space_tf(line: LineModel, s: np.ndarray) -> np.ndarray:
 
 
 def eq6_tf(cfg: PlantConfig, s: np.ndarray, with_correction: bool = True) -> np.ndarray:
-    """The normalised partial-fraction sums of eq. (6) (MODEL.md 2.5.1), plus Dp if asked.
+    """The normalised partial-fraction sums of eq. (6) (docs/model.md 2.5.1), plus Dp if asked.
 
     Output order matches ``state_space_tf``: [[P1/P2, P1/Q1], [Q2/P2, Q2/Q1]].
     """
@@ -142,7 +142,7 @@ def eq6_tf(cfg: PlantConfig, s: np.ndarray, with_correction: bool = True) -> np.
 
 
 def exact_two_port(cfg: PlantConfig, s: np.ndarray) -> np.ndarray:
-    """Exact linear-friction sech/tanh two-port (MODEL.md 2.5.1), same layout."""
+    """Exact linear-friction sech/tanh two-port (docs/model.md 2.5.1), same layout."""
     s = np.atleast_1d(np.asarray(s, dtype=complex))
     sb = s / cfg.w_nu
     gam = cfg.Dn * np.sqrt(sb ** 2 + 8.0 * sb)

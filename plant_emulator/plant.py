@@ -24,7 +24,7 @@ from plant_emulator.sensors import Measured, SensorBank, SensorConfig, SensorFau
 
 
 class Mode(enum.IntEnum):
-    """Hysteresis mode of the piston (MODEL.md 2.7)."""
+    """Hysteresis mode of the piston (docs/model.md 2.7)."""
 
     SLIP_BACKWARD = -1
     STICK = 0  #: also used while resting on an end stop
@@ -77,13 +77,13 @@ _BLOCKED_STEP_GAIN = 0.5
 
 
 class Plant:
-    """Full-order hydraulic clutch plant (MODEL.md section 2) on a fixed step h.
+    """Full-order hydraulic clutch plant (docs/model.md section 2) on a fixed step h.
 
     Args:
         config: plant parameters.
         sensors: sensor models; None means ideal sensors (measured == truth).
 
-    The plant starts at the rest equilibrium of MODEL.md 2.8 with the current
+    The plant starts at the rest equilibrium of docs/model.md 2.8 with the current
     demand ``config.i_rest`` (dead-zone centre). To emulate a disabled coil driver
     call ``advance(..., driver_on=False)`` (V = 0, the coil current decays with L/r);
     a zero demand with the driver on actively drives the current to 0 with up to -Vmax.

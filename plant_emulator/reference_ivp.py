@@ -2,11 +2,11 @@
 
 The same model as the fixed-step kernel, but continuous: the line is the
 continuous (Ap, Bp, Cp, Dp) and the valve-line algebraic loop is solved by the
-closed form of MODEL.md 2.6 with R = Rc. The hybrid parts are handled by
+closed form of docs/model.md 2.6 with R = Rc. The hybrid parts are handled by
 terminal events and restarts:
 
 * ZOH instants of the current profile: integration is split at every change.
-* Piston stick/slip (Karnopp rule, MODEL.md 2.7) and end stops: mode ``pm``.
+* Piston stick/slip (Karnopp rule, docs/model.md 2.7) and end stops: mode ``pm``.
 * Spool end stops: mode ``sm``.
 * Valve region changes (xv crossing xvd, xvf) and current-driver saturation
   (u crossing +-Vmax, where the anti-windup switches the integrator): restarts

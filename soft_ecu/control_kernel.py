@@ -2,7 +2,7 @@
 
 Shaped like the plant's ``advance_kernel`` (and scipy's free ``rk_step`` beside the stateful
 ``OdeSolver.step``): :func:`pack` turns the ECU's design model, its gains and the options into
-flat float64 arrays once, and :func:`control_step` runs MODEL.md 7.7 steps 1-10 for one sample,
+flat float64 arrays once, and :func:`control_step` runs docs/model.md 7.7 steps 1-10 for one sample,
 including the valve inversion of 7.4, writing every logged signal into ``out`` and the
 controller's memory into ``state``. The ECU node (through :class:`~soft_ecu.ecu_logic.ClutchEcu`),
 :class:`~soft_ecu.controller.ClutchController` and the batch closed loop (``bench.closed_loop``)
@@ -22,7 +22,7 @@ Calling convention::
 
 The packed layout (which index holds what) is in :mod:`soft_ecu.control_layout`.
 
-The registered laws: ``paper`` (:func:`paper_law`, MODEL.md 7.7) and ``enhanced``
+The registered laws: ``paper`` (:func:`paper_law`, docs/model.md 7.7) and ``enhanced``
 (``soft_ecu.enhanced_law.enhanced_law``, issue 14; its equations in ``soft_ecu.enhanced``).
 
 How to add a law (``enhanced`` is the example to copy):
@@ -70,7 +70,7 @@ class ControlOptions:
     Attributes:
         Ts: sampling time [s].
         computation_delay: output each i_ref one sample later.
-        delta_min, q_eps, p0: valve inversion parameters (MODEL.md 7.4).
+        delta_min, q_eps, p0: valve inversion parameters (docs/model.md 7.4).
         law: the controller's name in the registry (``law_names()``).
         law_params: the law's own tuning, read by its ``pack_law``.
         Tr: period of the reference rows handed to the step [s].
@@ -205,7 +205,7 @@ def spring_slope(p, tab, x):
 
 @njit(cache=True)
 def paper_law(ref, k, k_end, x_m, p2_m, ps_m, p, tab, state, out):
-    """MODEL.md 7.7 steps 1-9 (eq. 12, the chamber inversion of 7.3, the valve inversion 7.4)."""
+    """docs/model.md 7.7 steps 1-9 (eq. 12, the chamber inversion of 7.3, the valve inversion 7.4)."""
     x_ref = ref[k, L.R_X]
     v_ref = ref[k, L.R_V]
     a_ref = ref[k, L.R_A]
@@ -238,7 +238,7 @@ def paper_law(ref, k, k_end, x_m, p2_m, ps_m, p, tab, state, out):
 
 @njit(cache=True)
 def control_step(ref, k, k_end, x_m, p2_m, ps_m, p, tab, state, out):
-    """One control sample (MODEL.md 7.7 steps 1-10); returns the current to output now [A]."""
+    """One control sample (docs/model.md 7.7 steps 1-10); returns the current to output now [A]."""
     law = int(p[L.P_LAW])
     if law == LAW_PAPER:
         i_ref = paper_law(ref, k, k_end, x_m, p2_m, ps_m, p, tab, state, out)
@@ -256,7 +256,7 @@ def control_step(ref, k, k_end, x_m, p2_m, ps_m, p, tab, state, out):
     return i_out
 
 
-register_law(Law("paper", LAW_PAPER, "the paper's backstepping controller (MODEL.md 7.2-7.4, gains of 7.8)"))
+register_law(Law("paper", LAW_PAPER, "the paper's backstepping controller (docs/model.md 7.2-7.4, gains of 7.8)"))
 register_law(Law("enhanced", LAW_ENHANCED, "the enhanced controller of issue 14 (soft_ecu.enhanced)",
                  pack_law=EL.pack_enhanced, n_state=EL.N_STATE, signal_names=EL.SIGNAL_NAMES,
                  design_gains=EL.enhanced_gains, sample_type=EL.EnhancedSample))

@@ -24,12 +24,12 @@ it may read: a law that previews the reference reads rows k..k_end-1 (clamped at
 ``state`` (the controller's memory between samples): S_PENDING is the output held back by the
 one-sample computation delay; the law's own state starts at S_LAW.
 
-``out`` (the logged signals of the last sample, O_* below, MODEL.md 7.7): the first N_SIGNALS
+``out`` (the logged signals of the last sample, O_* below, docs/model.md 7.7): the first N_SIGNALS
 are ``controller.SIGNAL_NAMES`` in that order; O_XV_REF is the spool reference of the valve
 inversion; a law's own signals start at O_LAW.
 """
 
-LAW_PAPER = 0  #: the paper's backstepping law, MODEL.md 7.2-7.4
+LAW_PAPER = 0  #: the paper's backstepping law, docs/model.md 7.2-7.4
 LAW_ENHANCED = 1  #: the enhanced law of issue 14 (soft_ecu.enhanced_law)
 
 (P_LAW, P_TS, P_TR, P_DELAY,

@@ -1,4 +1,4 @@
-"""Clutch position controller (MODEL.md 7.2-7.5, per-sample algorithm 7.7): a thin wrapper.
+"""Clutch position controller (docs/model.md 7.2-7.5, per-sample algorithm 7.7): a thin wrapper.
 
 The law itself is the compiled :func:`soft_ecu.control_kernel.control_step`; this class packs the
 design model and gains once, keeps the kernel's state and output arrays, and exposes the logged

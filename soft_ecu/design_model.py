@@ -1,4 +1,4 @@
-"""The ECU's own model of the plant (MODEL.md sections 3, 6 and 7).
+"""The ECU's own model of the plant (docs/model.md sections 3, 6 and 7).
 
 `DesignModel` holds only what the controller needs: actuator and chamber
 constants, the valve map (9) and the flow law (10) with its orifice tables,
@@ -7,7 +7,7 @@ line, its Poiseuille resistance Rl, its first natural frequency w1 and its
 compliance Cl. The flow-force coefficient KB and Cl are used only by the
 enhanced controller (`soft_ecu.enhanced`); the paper's law ignores both.
 
-The model is built from the nominal data sheets of MODEL.md (``clutch_physics.nominal``,
+The model is built from the nominal data sheets of docs/model.md (``clutch_physics.nominal``,
 short-rigid line), from explicit line numbers (`DesignModel.for_line`), from a line preset
 (`DesignModel.for_preset_numbers`) or, by duck typing, from any object that carries the
 `PlantConfig` field names (`DesignModel.from_plant_config`). The soft ECU imports nothing from
@@ -28,7 +28,7 @@ from clutch_physics.tables import interp_clamped
 
 
 def line_compliance(l: float, beta_e: float, r0: float = NOMINAL["r0"]) -> float:
-    """Line compliance Cl = pi r0^2 l/beta_e [m^3/Pa] (MODEL.md 2.5.2)."""
+    """Line compliance Cl = pi r0^2 l/beta_e [m^3/Pa] (docs/model.md 2.5.2)."""
     for name, val in (("l", l), ("beta_e", beta_e), ("r0", r0)):
         if not (math.isfinite(val) and val > 0):
             raise ValueError(f"`{name}` must be positive and finite, got {val!r}.")
@@ -37,7 +37,7 @@ def line_compliance(l: float, beta_e: float, r0: float = NOMINAL["r0"]) -> float
 
 _RL_SR, _W1_SR = line_constants(0.3, 600e6)
 _CL_SR = line_compliance(0.3, 600e6)
-#: Merritt's flow-force coefficient 2 Cd Cv cos(69 deg) with Cd = 0.61, Cv = 0.98 (MODEL.md 2.3)
+#: Merritt's flow-force coefficient 2 Cd Cv cos(69 deg) with Cd = 0.61, Cv = 0.98 (docs/model.md 2.3)
 KB_NOMINAL = 2.0 * NOMINAL["Cd"] * NOMINAL["Cv"] * math.cos(math.radians(NOMINAL["theta_deg"]))
 
 
@@ -58,7 +58,7 @@ def _check_table(name: str, table: Any) -> Table:
 
 @dataclass(frozen=True)
 class DesignModel:
-    """Controller-side plant model. SI units; defaults are MODEL.md, short-rigid line."""
+    """Controller-side plant model. SI units; defaults are docs/model.md, short-rigid line."""
 
     m: float = NOMINAL["m"]  #: actuator moving mass [kg]
     A: float = NOMINAL["A"]  #: piston area [m^2]
@@ -83,9 +83,9 @@ class DesignModel:
     Cl: float = _CL_SR
     #: flow (Bernoulli) force coefficient KB of the spool, FB = KB*area*dp (used by the enhanced controller)
     KB: float = KB_NOMINAL
-    #: half-width of the central difference used for df_bar/dx [m]; 0 = segment slope (MODEL.md default)
+    #: half-width of the central difference used for df_bar/dx [m]; 0 = segment slope (docs/model.md default)
     slope_smoothing: float = 0.0
-    #: current saturation i*_max [A] (MODEL.md 3.2)
+    #: current saturation i*_max [A] (docs/model.md 3.2)
     i_max: float = NOMINAL["i_max"]
 
     # derived, filled in __post_init__
@@ -136,7 +136,7 @@ class DesignModel:
     @classmethod
     def for_line(cls, l: float, beta_e: float, *, rho0: float = NOMINAL["rho0"], nu0: float = NOMINAL["nu0"],
                  r0: float = NOMINAL["r0"], **overrides: Any) -> DesignModel:
-        """Defaults of MODEL.md with Rl, w1 and Cl of a line of length `l` and bulk modulus `beta_e`."""
+        """Defaults of docs/model.md with Rl, w1 and Cl of a line of length `l` and bulk modulus `beta_e`."""
         rl, w1 = line_constants(l, beta_e, rho0, nu0, r0)
         overrides.setdefault("rho", rho0)
         overrides.setdefault("Cl", line_compliance(l, beta_e, r0))
@@ -144,7 +144,7 @@ class DesignModel:
 
     @classmethod
     def for_preset_numbers(cls, name: str, **overrides: Any) -> DesignModel:
-        """Build from the MODEL.md 3.6 table (no `plant_emulator` needed)."""
+        """Build from the docs/model.md 3.6 table (no `plant_emulator` needed)."""
         l, beta_e = LINE_PRESETS[canonical_preset(name)]
         return cls.for_line(l, beta_e, **overrides)
 

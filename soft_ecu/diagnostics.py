@@ -11,7 +11,7 @@ transport checks (timeout, E2E, the invalid raw) are the node's, from its receiv
 Reactions (``Reaction``):
 
 - ``DRIVER_OFF``: state FAULT, valve driver disabled, CurrentDemand 0. The spool returns to its
-  dumping stop and the diaphragm spring closes the clutch (MODEL.md 2.3, 2.7): the fail-safe of
+  dumping stop and the diaphragm spring closes the clutch (docs/model.md 2.3, 2.7): the fail-safe of
   an AMT clutch. Latched: only a CLEAR_FAULT request leaves FAULT, and only while the condition
   is gone (a CLEAR_FAULT while it persists is ignored).
 - ``CONTROLLED_CLOSE``: the ECU keeps control, closes the clutch along its CLOSE reference
@@ -24,7 +24,7 @@ The deadlines hold for the default timing (sensor frames every 1 ms, Ts <= 2 ms,
 timeout factor 10) and count from the instant the fault's condition is on the wire (a step
 fault: its injection; a ramp or drift: when the reading crosses the threshold).
 
-Thresholds come from the physics of MODEL.md (the spring table 3.4, the supply 3.5, the travel
+Thresholds come from the physics of docs/model.md (the spring table 3.4, the supply 3.5, the travel
 2.7, the current saturation 3.2) with margins measured on the fault-free runs
 (``benchmarks/bench_diagnostics.py`` prints the margins left on every built-in scenario).
 """
@@ -73,11 +73,11 @@ class Diagnostic:
     faults: tuple[str, ...]
 
 
-# -- thresholds (MODEL.md figures and measured fault-free margins) -----------------------------------
+# -- thresholds (docs/model.md figures and measured fault-free margins) -----------------------------------
 POSITION_MIN_M, POSITION_MAX_M = -0.5e-3, 12.5e-3  #: travel 0..x_max = 12 mm (2.7) plus the LVDT's margin
 P2_MIN_PA = -0.4e6  #: the chamber rings a few hundred Pa below tank at most (docs/faults.md 2.4)
 P2_ABOVE_PS_PA = 1.0e6  #: p2 cannot exceed ps by more than the line's water hammer
-SUPPLY_LOW_PA = 2.5e6  #: below this the valve cannot deliver the flow the stroke needs (MODEL.md 3.5)
+SUPPLY_LOW_PA = 2.5e6  #: below this the valve cannot deliver the flow the stroke needs (docs/model.md 3.5)
 SUPPLY_HIGH_PA = 7.5e6  #: 1.5 x the nominal 5 MPa (3.5): beyond the valve inversion's design
 CURRENT_MIN_A, CURRENT_MAX_A = -0.3, 2.5  #: the demand saturates at i_max = 2 A (3.2)
 POSITION_RATE_MAX_M_S = 0.6  #: the valve's full flow moves the piston at 0.126 m/s (3.5); a jump is a sensor
@@ -191,7 +191,7 @@ class Diagnostics:
     def __init__(self, design: DesignModel, Ts: float):
         (xs, f0), (xc, fc) = design.f0_table, design.fc_table
         if tuple(xc) != tuple(xs):
-            raise ValueError("Diagnostics: the spring's branches must share their breakpoints (MODEL.md 3.4)")
+            raise ValueError("Diagnostics: the spring's branches must share their breakpoints (docs/model.md 3.4)")
         self.Ts = Ts
         self._tab = np.array([xs, f0, fc], dtype=float)
         self._xs, self._f0, self._fc = self._tab

@@ -57,7 +57,7 @@ def step(st, prm, tab, x, p2, ps, i, i_demand, p2_ref, controlling):
             fault = int(prm[K_RATE])
         st[S_V] += prm[P_AV] * (dx / prm[P_TS] - st[S_V])
     if controlling:
-        # the piston's force balance A p2 = f(x, v) + b v, f within [fc(x), f0(x)] (MODEL.md 2.7)
+        # the piston's force balance A p2 = f(x, v) + b v, f within [fc(x), f0(x)] (docs/model.md 2.7)
         n = xs.size
         j = np.searchsorted(xs, x, side="right") - 1
         j = min(max(j, 0), n - 2)

@@ -1,6 +1,6 @@
 """The soft ECU without the bus: shift state machine, reference handling, controller, safe reaction.
 
-It runs one of the compiled controller kernel's laws (`CONTROLLERS`): the paper's (MODEL.md 7.7,
+It runs one of the compiled controller kernel's laws (`CONTROLLERS`): the paper's (docs/model.md 7.7,
 the default) or the enhanced one (`soft_ecu.enhanced`, which also reads the shift's reference
 rows ahead of the sample), always through `ClutchController.step_at`, i.e. the kernel's
 ``control_step``.
@@ -47,7 +47,7 @@ MIN_SHIFT_TIME_S = 0.05
 MAX_SHIFT_TIME_S = 10.0
 E2E_ERRORS_TO_FAULT = 3
 SETTLE_TAIL_FRACTION = SETTLE_FRACTION
-#: the control laws a ClutchEcu can run: the paper's (MODEL.md 7.7) and the enhanced one (issue 14)
+#: the control laws a ClutchEcu can run: the paper's (docs/model.md 7.7) and the enhanced one (issue 14)
 CONTROLLERS = tuple(law_names())
 
 
@@ -92,7 +92,7 @@ class ClutchEcu:
         Ts: sampling time [s].
         gains: position/pressure gains (default: each law's own rule).
         computation_delay: output each command one sample late.
-        controller: ``"paper"`` (MODEL.md 7.7, the default) or ``"enhanced"`` (`soft_ecu.enhanced`).
+        controller: ``"paper"`` (docs/model.md 7.7, the default) or ``"enhanced"`` (`soft_ecu.enhanced`).
         tuning: `EnhancedTuning` of the enhanced law (refused with the paper's); its gains, if
             set, apply unless ``gains`` is given.
         controller_params: the law's own parameters by name (``law_params``; over ``tuning``'s).

@@ -1,10 +1,10 @@
 """The enhanced clutch controller (issue 14): the paper's cascade with a better model inverted.
 
-Same structure as the paper's law (MODEL.md 7.2-7.7): position loop -> chamber pressure
+Same structure as the paper's law (docs/model.md 7.2-7.7): position loop -> chamber pressure
 reference -> pressure loop -> reference flow -> valve inversion -> current. It keeps the
 backstepping feedback of 7.6 and changes what is inverted in the feed-forward:
 
-1. **Flow force in the valve inversion.** The spool's static force balance (MODEL.md 2.3) is
+1. **Flow force in the valve inversion.** The spool's static force balance (docs/model.md 2.3) is
    solved for the current with the Bernoulli force of the requested orifice area at the
    estimated pressure drop, filling and dumping sides separately::
 
@@ -89,7 +89,7 @@ class EnhancedController(ClutchController):
         gains: overrides `tuning.gains` and the default `enhanced_gains(design, Ts)`.
         computation_delay: output each i_ref one sample later.
         tuning: `EnhancedTuning` (default: the documented design).
-        delta_min, q_eps: valve inversion limits of MODEL.md 7.4.
+        delta_min, q_eps: valve inversion limits of docs/model.md 7.4.
         Tr: period of the reference rows passed to `step_at` [s].
     """
 

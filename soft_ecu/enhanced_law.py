@@ -96,7 +96,7 @@ W_X_MAX = 250.0  #: [rad/s]
 
 def enhanced_gains(design, Ts: float, *, w_x: float | None = None, kp: float | None = None,
                    kx: float | None = None) -> Gains:
-    """The enhanced law's gains: w_x = min(w1/3, 0.4/Ts, 250), kp = 2 w_x, kx of MODEL.md 7.8.
+    """The enhanced law's gains: w_x = min(w1/3, 0.4/Ts, 250), kp = 2 w_x, kx of docs/model.md 7.8.
 
     Keyword arguments override each step (as ``gains.design_gains``).
     """

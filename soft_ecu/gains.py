@@ -1,4 +1,4 @@
-"""Controller gains (MODEL.md 7.8) and the linear error model of 7.6.
+"""Controller gains (docs/model.md 7.8) and the linear error model of 7.6.
 
 Gain rule [E]:
 

@@ -1,4 +1,4 @@
-"""Reduced-order control model of MODEL.md section 6, for tests and design checks.
+"""Reduced-order control model of docs/model.md section 6, for tests and design checks.
 
     valve (9):    xv = (Kf i - F0)/k   (current-driven, no spool dynamics, no Bernoulli force)
     flow (10):    xv > xvf: q = +Kq Af(xv) sgn(ps - p1) sqrt|ps - p1|
@@ -6,7 +6,7 @@
     line (7):     steady state, q1 = q2 = q, p1 = p2 + Rl q
     actuator:     x' = v,  m v' = -f_bar(x) - b v + A p2,  p2' = beta/(V0 + A x) (q - A v)
 
-The orifice in series with Rl is solved in closed form (MODEL.md 2.6). No
+The orifice in series with Rl is solved in closed form (docs/model.md 2.6). No
 end stops and no hysteresis: keep test trajectories inside the travel.
 State vector y = (x, v, p2).
 """

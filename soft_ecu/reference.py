@@ -1,11 +1,11 @@
-"""Reference generator (MODEL.md 7.1) and gear-shift set-points (8.1).
+"""Reference generator (docs/model.md 7.1) and gear-shift set-points (8.1).
 
 Two stages, both run at their own rate Tr = 0.1 ms, independent of the ECU
 period Ts:
 
 (a) `ZanasiFilter`: the discrete second-order nonlinear filter of Zanasi,
     Guarino Lo Bianco & Tonielli (2000), bounding velocity (vmax) and
-    acceleration (amax). Per-step algorithm exactly as MODEL.md 7.1(a).
+    acceleration (amax). Per-step algorithm exactly as docs/model.md 7.1(a).
 (b) `JerkStage`: a moving average of length Tj = N*Tr of the filter output,
     integrated exactly (piecewise-constant jerk), giving x*, v*, a*, j*.
 

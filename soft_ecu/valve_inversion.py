@@ -1,4 +1,4 @@
-"""Valve inversion (MODEL.md 7.4): reference flow q* -> current reference i*.
+"""Valve inversion (docs/model.md 7.4): reference flow q* -> current reference i*.
 
     p1_est given (= p2 + Rl q*, computed by the caller)
     q* > +q_eps:   Delta = max(ps - p1_est, Delta_min), a = q*/(Kq sqrt(Delta))

@@ -77,7 +77,7 @@ def test_reaction_needs_a_periodic_trigger():
 def test_overload_is_an_error_and_the_lowest_bitrate_figure():
     frames = periodic_frames(periods_for_sampling(0.2e-3), 1e6)
     command = next(f for f in frames if f.name == "VALVE_COMMAND")
-    # MODEL.md / the issue-2 table: 67.5 + 47.5 + 13.5 + 2 x 13.5 + 1.35 = 156.85% at Ts = 0.2 ms
+    # docs/model.md / the issue-2 table: 67.5 + 47.5 + 13.5 + 2 x 13.5 + 1.35 = 156.85% at Ts = 0.2 ms
     with pytest.raises(ValueError, match=r"overloaded: the frames need 156\.[89]%"):
         reaction_latencies([f for f in frames if f != command], "SENSOR_FRAME", command, 0.01)
     # SENSOR + VALVE at 1 ms: (135 + 95) bits per ms

@@ -91,7 +91,7 @@ def add_controller_argument(parser: argparse.ArgumentParser) -> None:
     from soft_ecu.ecu_logic import CONTROLLERS
 
     parser.add_argument("--controller", choices=CONTROLLERS, default=None,
-                        help="override the scenario's [ecu] controller: paper (MODEL.md 7.7) or enhanced")
+                        help="override the scenario's [ecu] controller: paper (docs/model.md 7.7) or enhanced")
 
 
 def load_scenario(args: argparse.Namespace) -> scenarios.Scenario:

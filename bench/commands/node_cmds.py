@@ -45,7 +45,7 @@ def add_subparsers(sub) -> None:
             from soft_ecu.ecu_logic import CONTROLLERS
 
             p.add_argument("--controller", choices=CONTROLLERS, default=None,
-                           help="control law: paper (MODEL.md 7.7) or enhanced; default: the scenario's [ecu] controller")
+                           help="control law: paper (docs/model.md 7.7) or enhanced; default: the scenario's [ecu] controller")
         p.set_defaults(func=run, role=role)
 
 

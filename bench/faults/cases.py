@@ -190,7 +190,7 @@ MAGNITUDES: dict[str, dict] = {
 }
 #: faults whose condition is on the wire only some time after the injection (a drift's reading grows):
 #: the diagnostics' deadlines count from then. A position drift of 0.1 m/s is 3 mm after 30 ms, well
-#: beyond the spring band anywhere on the travel (the spring's table, MODEL.md 3.4, is not monotonic,
+#: beyond the spring band anywhere on the travel (the spring's table, docs/model.md 3.4, is not monotonic,
 #: so no closed form: the figure is the case's statement); a pressure drift and a ramp's crossing are
 #: computed (:func:`condition_s`, bench.faults.expect).
 CONDITION_S = {"SENSOR_DRIFT:POSITION": 0.03}

@@ -18,7 +18,7 @@ from bench.sweep.store import records
 from clutch_physics.nominal import LINE_PRESETS
 from hil_common.busload import lowest_bitrate, periods_for_sampling
 
-PAPER_RMS_MM = 0.55  #: MODEL.md 8.3: lf at Ts = 0.2 ms and sr at Ts = 10 ms, T = 0.7 s
+PAPER_RMS_MM = 0.55  #: docs/model.md 8.3: lf at Ts = 0.2 ms and sr at Ts = 10 ms, T = 0.7 s
 PIPELINE_ORDER = ("short-rigid", "long-rigid", "short-flexible", "long-flexible")
 STANDARD_BITRATES = (125e3, 250e3, 500e3, 1e6)
 PERCENTILES = (5, 25, 50, 75, 95)
@@ -368,7 +368,7 @@ def montecarlo(spec: SweepSpec, rows, folder: Path) -> list[Path]:
     body = [f"Runs: {rnd.runs} per configuration, seed {rnd.seed} (the same seed gives the same draws).",
             "Fixed: " + ", ".join(f"{k} = {v}" for k, v in spec.fixed.items()), "", "Distributions:", *dist, "",
             f"Percentiles over the {len(good)} runs with figures (a time is missing where its threshold of "
-            "MODEL.md 8.2 was never crossed):", "", *md_table(header, table), "",
+            "docs/model.md 8.2 was never crossed):", "", *md_table(header, table), "",
             f"![{spec.name}]({png.name})"]
     return [png, _write_report(folder, spec, body, rows)]
 

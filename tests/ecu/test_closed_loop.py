@@ -1,4 +1,4 @@
-"""The closed loop on the full-order plant: the paper's trends (MODEL.md 8.3) and headline pair."""
+"""The closed loop on the full-order plant: the paper's trends (docs/model.md 8.3) and headline pair."""
 
 import functools
 
@@ -30,7 +30,7 @@ def test_rms_error_falls_as_the_shift_time_grows(pipeline):
 def test_short_rigid_worsens_as_the_sampling_time_grows():
     errors = [rms("short-rigid", Ts, 0.7) for Ts in (0.2e-3, 2e-3, 5e-3, 10e-3)]
     assert errors[0] <= errors[1] * 1.01 and errors[1] < errors[2] < errors[3]
-    assert errors[3] > 2 * errors[0]  # mostly above 2 ms (MODEL.md 8.3 item 3)
+    assert errors[3] > 2 * errors[0]  # mostly above 2 ms (docs/model.md 8.3 item 3)
 
 
 def test_long_flexible_is_almost_flat_in_ts_and_the_worst_line():
@@ -62,7 +62,7 @@ def test_headline_pair_within_40_percent_of_the_papers_0_55_mm():
 
 def test_timings_follow_the_reference():
     s = shift("short-rigid", 0.2e-3, 0.7).shifts[0]
-    # x* reaches 7.8 mm at 0.371 T after t0 (MODEL.md 8.1); the plant follows closely at 0.2 ms
+    # x* reaches 7.8 mm at 0.371 T after t0 (docs/model.md 8.1); the plant follows closely at 0.2 ms
     assert s.opening_time == pytest.approx(0.371 * 0.7, abs=0.02)
     assert s.traction_interruption == pytest.approx(0.529 * 0.7, abs=0.02)
 

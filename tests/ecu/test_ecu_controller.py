@@ -1,4 +1,4 @@
-"""Per-sample control law (MODEL.md 7.7), delay option and sampling checks."""
+"""Per-sample control law (docs/model.md 7.7), delay option and sampling checks."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Design model (MODEL.md 3, 4.3) and gain rule (7.8), linear error model (7.6)."""
+"""Design model (docs/model.md 3, 4.3) and gain rule (7.8), linear error model (7.6)."""
 
 import math
 from types import SimpleNamespace
@@ -9,7 +9,7 @@ import pytest
 from soft_ecu.design_model import DesignModel, line_constants
 from soft_ecu.gains import Gains, closed_loop_roots, design_gains
 
-# MODEL.md 7.8: config -> {Ts: (w_x, kp, kx)}
+# docs/model.md 7.8: config -> {Ts: (w_x, kp, kx)}
 GAIN_TABLE = {
     "lf": {2e-4: (51.2, 102.4, 8.91e5), 2e-3: (51.2, 102.4, 8.91e5), 5e-3: (51.2, 102.4, 8.91e5), 1e-2: (50, 100, 8.89e5)},
     "lr": {2e-4: (144.9, 289.7, 1.06e6), 2e-3: (144.9, 289.7, 1.06e6), 5e-3: (100, 200, 9.79e5), 1e-2: (50, 100, 8.89e5)},

@@ -1,4 +1,4 @@
-"""Closed loop on the reduced model of MODEL.md section 6: error dynamics of 7.6."""
+"""Closed loop on the reduced model of docs/model.md section 6: error dynamics of 7.6."""
 
 import math
 

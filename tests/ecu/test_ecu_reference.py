@@ -1,4 +1,4 @@
-"""Reference generator (MODEL.md 7.1) and shift set-points (8.1)."""
+"""Reference generator (docs/model.md 7.1) and shift set-points (8.1)."""
 
 import math
 

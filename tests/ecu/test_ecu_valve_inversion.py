@@ -1,4 +1,4 @@
-"""Valve inversion (MODEL.md 7.4) against the forward reduced flow law (10)."""
+"""Valve inversion (docs/model.md 7.4) against the forward reduced flow law (10)."""
 
 import math
 

@@ -114,7 +114,7 @@ def test_feed_forward_is_averaged_over_the_coming_interval():
 
 @pytest.mark.parametrize("q_sign", [1, -1])
 def test_commanded_current_balances_the_spool_with_its_flow_force(q_sign):
-    """MODEL.md 2.3 at rest: Kf i = F0 + k xv - FB(xv), FB = -/+ KB A(xv) dp, at the xv asked for."""
+    """docs/model.md 2.3 at rest: Kf i = F0 + k xv - FB(xv), FB = -/+ KB A(xv) dp, at the xv asked for."""
     d = DesignModel.for_preset_numbers("sr")
     c = EnhancedController(d, 2e-4)
     x, p2 = 4e-3, 2.0e6

@@ -43,7 +43,7 @@ def test_series_orifice_solves_q_equals_k_sqrt_of_the_remaining_drop(K, R, delta
 
 def test_series_orifice_limits():
     K = flow_coefficient(0.61, 852.0) * 2e-6
-    assert orifice_series(K, 0.0, 2e6) == pytest.approx(8.36e-5, rel=2e-3)  # MODEL.md 4.4
+    assert orifice_series(K, 0.0, 2e6) == pytest.approx(8.36e-5, rel=2e-3)  # docs/model.md 4.4
     assert orifice_series(K, 1e9, 1.0) == pytest.approx(1e-9, rel=1e-3)  # tends to delta/R
     assert orifice_series(0.0, 1e9, 1e6) == 0.0 and orifice_series(K, 1e9, 0.0) == 0.0
 

@@ -1,4 +1,4 @@
-"""PlantConfig: spec defaults, derived figures of MODEL.md 4.1, presets and validation."""
+"""PlantConfig: spec defaults, derived figures of docs/model.md 4.1, presets and validation."""
 
 import math
 
@@ -6,7 +6,7 @@ import pytest
 
 from plant_emulator.config import PIPELINE_PRESETS, PlantConfig
 
-# MODEL.md 4.1: Z0, Dn, Rl, Cl, Il, w1 per preset (4 significant figures, Il 3).
+# docs/model.md 4.1: Z0, Dn, Rl, Cl, Il, w1 per preset (4 significant figures, Il 3).
 TABLE_41 = {
     "sr": (2.155e10, 3.182e-3, 5.484e8, 1.659e-14, 7.70e6, 4394.0),
     "lr": (2.155e10, 1.379e-2, 2.376e9, 7.190e-14, 3.34e7, 1014.0),

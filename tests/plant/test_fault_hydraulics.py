@@ -112,7 +112,7 @@ def _ring_frequency(cfg: PlantConfig, beta_air: float | None) -> tuple[float, fl
 
 
 def test_air_moves_the_line_chamber_resonance_to_the_flexible_figure():
-    """MODEL.md 4.1: 4498 rad/s for the short rigid line, 1807 rad/s for the short flexible one."""
+    """docs/model.md 4.1: 4498 rad/s for the short rigid line, 1807 rad/s for the short flexible one."""
     cfg = PlantConfig.from_preset("sr")
     w_rigid, x_rigid = _ring_frequency(cfg, None)
     w_air, x_air = _ring_frequency(cfg, 75e6)
@@ -151,7 +151,7 @@ def test_leak_empties_a_held_chamber_by_the_orifice_law(name, area, tol):
 
     So sqrt(p2) falls linearly: sqrt(p2(t)) = sqrt(p2(0)) - K t / (2 C). The line rings around
     that (its first mode is excited by the leak's onset): 0.02% for the short rigid line; the long
-    flexible one (transit time 4.4 ms, MODEL.md 4.1) lets the chamber fall faster for the first
+    flexible one (transit time 4.4 ms, docs/model.md 4.1) lets the chamber fall faster for the first
     milliseconds, 1.5% of p2 at most.
     """
     cfg = PlantConfig.from_preset(name)

@@ -42,7 +42,7 @@ def _bang_bang(period: float):
 def _assert_inside_limits(cfg: PlantConfig, truth: np.ndarray) -> None:
     """Finite, travels on their stops at most, pressures inside what the model can reach.
 
-    The model has no cavitation (MODEL.md 2.4, 2.5): line ringing may take a gauge pressure below
+    The model has no cavitation (docs/model.md 2.4, 2.5): line ringing may take a gauge pressure below
     -1 bar; the bound here is -0.1 ps, and 1.2 ps for the water hammer above the supply.
     """
     assert np.all(np.isfinite(truth))

@@ -1,4 +1,4 @@
-"""Modal pipeline (MODEL.md 2.5, self-tests 8.4.1-8.4.2)."""
+"""Modal pipeline (docs/model.md 2.5, self-tests 8.4.1-8.4.2)."""
 
 import numpy as np
 import pytest
@@ -69,7 +69,7 @@ def test_against_exact_two_port_below_w1(name):
     w = np.linspace(0.02, 1.0, 50) * cfg.w1
     G = state_space_tf(line, 1j * w)
     X = exact_two_port(cfg, 1j * w)
-    # |sech| within 0.1% up to w1 (MODEL.md 2.5.2 [V]) -- below the resonance peak
+    # |sech| within 0.1% up to w1 (docs/model.md 2.5.2 [V]) -- below the resonance peak
     sel = w <= 0.9 * cfg.w1
     rel = np.abs(np.abs(G[sel, 0, 0]) - np.abs(X[sel, 0, 0])) / np.abs(X[sel, 0, 0])
     assert rel.max() < 1e-3

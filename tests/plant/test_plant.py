@@ -60,7 +60,7 @@ def test_spool_statics_with_bernoulli_while_filling_at_2mpa():
     xv_eq = brentq(lambda xv: cfg.k * (xv - xv0) + cfg.KB * af(xv) * dp, cfg.xvf, xv0)
     assert tr.xv == pytest.approx(xv_eq, rel=1e-4)
     # Af(1.298 mm) gives the first-order estimate (0.14 mm); the Bernoulli "spring" (Af grows
-    # with xv, MODEL.md 4.3) makes the true shift smaller
+    # with xv, docs/model.md 4.3) makes the true shift smaller
     first_order = -cfg.KB * af(1.298e-3) * dp / cfg.k
     assert first_order == pytest.approx(-0.1415e-3, rel=0.03)
     assert first_order < shift < 0.6 * first_order

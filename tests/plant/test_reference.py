@@ -1,6 +1,6 @@
 """Fixed-step plant against the solve_ivp reference on open-loop current profiles.
 
-The profiles imitate the paper's Figs. 4 and 5 (MODEL.md 8.3): from rest (0.998 A) a
+The profiles imitate the paper's Figs. 4 and 5 (docs/model.md 8.3): from rest (0.998 A) a
 current step up that opens the clutch by several mm, then a step down that closes it.
 Fig. 4 is short-rigid, Fig. 5 long-flexible.
 
