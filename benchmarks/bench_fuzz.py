@@ -32,6 +32,7 @@ from hil_common.clock import SYNC_MESSAGE, LockstepRunner
 from hil_common.codec import Codec
 from hil_common.e2e import E2EChecker, E2EConfig, E2EProtector, E2EStatus
 from hil_common.node import Phase
+from plant_emulator.fault_frames import fault_signals
 
 FRAMES = 100_000
 TICK_EVERY = 10
@@ -128,7 +129,7 @@ def run_lockstep_node(name: str, node, rng: random.Random) -> str:
         result = fuzz_node(node, drive, rng)
         if "PLANT_FAULT" in node.monitors:  # injected faults (silence, CRC corruption...) are obeyed: clear them
             runner.handle(can.Message(arbitration_id=CODEC["PLANT_FAULT"].frame_id, is_extended_id=False,
-                                      data=CODEC["PLANT_FAULT"].encode({"FaultType": 0, "FaultValue": 0.0})))
+                                      data=CODEC["PLANT_FAULT"].encode(fault_signals("NONE"))))
         after = still_sends(peer, node, 100, advance)  # longer than any period a PLANT_CONFIG can set
         return _line(name, node, result, after, bad_syncs=runner.bad_syncs)
     finally:
