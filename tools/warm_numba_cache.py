@@ -10,6 +10,7 @@ from plant_emulator.config import PlantConfig
 from plant_emulator.plant import Plant
 from soft_ecu.controller import ClutchController
 from soft_ecu.design_model import DesignModel
+from soft_ecu.diagnostics import Diagnostics
 from soft_ecu.ecu_logic import ShiftCommand, shift_trajectory
 from soft_ecu.enhanced import EnhancedController
 
@@ -19,4 +20,5 @@ if __name__ == "__main__":
     shift_trajectory(ShiftCommand.FULL_SHIFT, 0.5, 0.0)
     ClutchController(DesignModel(), 1e-3)  # compiles the control kernel at construction
     EnhancedController(DesignModel(), 1e-3).step(0.0, 0.4e6, 5e6, 0.0)
+    Diagnostics(DesignModel(), 1e-3).sample(0.0, 0.4e6, 5e6, 0.0, 0.0, 0.4e6, True)  # the ECU's per-sample checks
     print("numba caches warm")
