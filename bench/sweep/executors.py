@@ -148,9 +148,9 @@ class DaskExecutor:
                                   f"got {address!r}")
             try:
                 self._client = Client(address, timeout="10s")  # security: Dask's own configuration
-            except OSError as exc:
-                raise ConfigError(f"--dask: cannot reach the scheduler at {address}: {exc}") from exc
-            self.workers = len(self._client.scheduler_info().get("workers", {})) or 1
+                self.workers = len(self._client.scheduler_info().get("workers", {})) or 1
+            except (OSError, TimeoutError, ValueError, RuntimeError) as exc:  # unreachable, refused, not a scheduler
+                raise ConfigError(f"--dask: cannot reach the scheduler at {address}: {exc!r}") from exc
             self.description = f"Dask scheduler {address}, {self.workers} workers"
         self._client.run(warm_up)
 
