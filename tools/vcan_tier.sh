@@ -35,6 +35,7 @@
 #   VCAN_TIER_INSTALL=1           0 = never install anything
 #   VCAN_TIER_VNG_SPEC=virtme-ng==1.42   pip spec for virtme-ng
 #   PYTHON=<repo>/.venv/bin/python       interpreter with python-can + pytest
+#   CLUTCH_BENCH_*                passed into the guest (the bench's timeouts: READY, ACK, STALL...)
 set -uo pipefail
 
 T0=$(date +%s.%N)
@@ -236,6 +237,7 @@ GUEST="$RESULTS/guest.sh"
     echo 'set -u'
     printf 'export PATH=%q\n' "$VENV_BIN:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin"
     printf 'export CI=%q VCAN_CHANNEL=%q PYTHONDONTWRITEBYTECODE=1 HOME=/tmp LANG=C.UTF-8 NUMBA_CPU_NAME=generic\n' "$CI" "$CHANNEL"
+    for v in $(compgen -e | grep '^CLUTCH_BENCH_'); do printf 'export %s=%q\n' "$v" "${!v}"; done  # the bench's bounds
     printf 'CH=%q; RES=%q; REPO=%q; PY=%q\n' "$CHANNEL" "$RESULTS" "$REPO" "$PY"
     printf 'PYTEST_ARGS=('; printf ' %q' "${PYTEST_ARGS[@]}"; printf ' )\n'
     cat <<'EOF'
