@@ -51,24 +51,40 @@ BUS_TIMING_SCOPES = ("ecu", "all")
 
 
 def bench_taker(bench, recorder) -> Callable:
-    """What takes a frame of the bench's handle: the recorder always, the bench node what it receives."""
-    record, handle = recorder.on_message_received, bench.handle_frame
+    """What takes a frame of the bench's handle: the recorder always, the bench node what it receives.
 
-    def take(msg, arrival_ns: int) -> None:
+    On the embedded bus a frame's ``is_rx`` is the bus's own (False for the bench's echoed frames).
+    On a shared bus the direction is decided by the identifier: a frame the bench sends is one of
+    its own messages (:func:`own_keys`). SocketCAN cannot tell: python-can marks every frame made
+    on the local host as sent (``MSG_DONTROUTE``), so on vcan, where every node is local, every
+    frame would look like the bench's own.
+    """
+    record, handle = recorder.on_message_received, bench.handle_frame
+    if channel_of(bench.bus) is not None:
+        def take(msg, arrival_ns: int) -> None:
+            record(msg)
+            if msg.is_rx:
+                handle(msg, arrival_ns, int(msg.timestamp * 1e9))
+
+        return take
+    own = own_keys(bench)
+
+    def take_shared(msg, arrival_ns: int) -> None:
+        sent = (msg.arbitration_id, bool(msg.is_extended_id)) in own
+        msg.is_rx = not sent  # a received frame is this handle's own object: setting it is safe
         record(msg)
-        if msg.is_rx:
+        if not sent:
             handle(msg, arrival_ns, int(msg.timestamp * 1e9))
 
-    return take
+    return take_shared
 
 
-def ecu_traffic(mapping, own_db) -> list[str]:
-    """The messages the ECU sends or receives: the mapping's sensor, command, status and request
-    messages, and the bench's own messages the ECU receives (PLANT_STATUS), lockstep excluded."""
-    names = [spec.name for group in (SENSORS, COMMANDS, STATUS, REQUEST) for spec in mapping.messages_of(group)]
-    names += [m.name for m in messages_sent_by(ECU, own_db) + messages_received_by(ECU, own_db)
-              if m.name in mapping.catalogue.own and m.name not in mapping.messages]
-    return [n for n in dict.fromkeys(names) if not n.startswith("LOCKSTEP_")]
+def own_keys(bench) -> frozenset[tuple[int, bool]]:
+    """(identifier, extended) of every message the bench sends on its handle: its node's and the lockstep sync."""
+    from hil_common.clock import SYNC_MESSAGE
+
+    sync = bench.codec[SYNC_MESSAGE]
+    return frozenset({(e.frame_id, bool(e.is_extended)) for e in bench.tx.values()} | {(sync.frame_id, False)})
 
 
 # -- lockstep ---------------------------------------------------------------------------------

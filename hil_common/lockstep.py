@@ -155,7 +155,7 @@ class LockstepMaster:
                 continue
             self.on_frame(msg)
             node = self._acks.get(msg.arbitration_id)
-            if node is None or len(msg.data) != self._ack_codec[msg.arbitration_id].length or not msg.is_rx:
+            if node is None or len(msg.data) != self._ack_codec[msg.arbitration_id].length:  # (never the bench's own: it sends no ack)
                 continue
             ack = self._ack_codec[msg.arbitration_id].decode(bytes(msg.data))
             tick_signal, phase_signal = self._ack_names[msg.arbitration_id]
