@@ -87,6 +87,15 @@ def own_keys(bench) -> frozenset[tuple[int, bool]]:
     return frozenset({(e.frame_id, bool(e.is_extended)) for e in bench.tx.values()} | {(sync.frame_id, False)})
 
 
+def ecu_traffic(mapping, own_db) -> list[str]:
+    """The messages the ECU sends or receives: the mapping's sensor, command, status and request
+    messages, and the bench's own messages the ECU receives (PLANT_STATUS), lockstep excluded."""
+    names = [spec.name for group in (SENSORS, COMMANDS, STATUS, REQUEST) for spec in mapping.messages_of(group)]
+    names += [m.name for m in messages_sent_by(ECU, own_db) + messages_received_by(ECU, own_db)
+              if m.name in mapping.catalogue.own and m.name not in mapping.messages]
+    return [n for n in dict.fromkeys(names) if not n.startswith("LOCKSTEP_")]
+
+
 # -- lockstep ---------------------------------------------------------------------------------
 class LockstepDriver:
     """Virtual time, tick by tick, for every node of the run (see the module docstring).
