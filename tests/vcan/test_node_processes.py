@@ -116,9 +116,16 @@ def test_processes_on_vcan_give_the_same_run_as_in_process(vcan_run, scenario_fi
     local = Orchestrator(load(str(scenario_file)), embedded_settings(), RunOptions(logs_dir=tmp_path / "local")).run()
     assert local.passed and metrics["passed"]
     assert metrics["shifts"] == json.loads(json.dumps(local.metrics["shifts"]))  # identical in lockstep
-    frames_vcan = [(f.t, f.arbitration_id, f.data) for f in read_log(vcan_dir / "bus.asc")]
-    frames_local = [(f.t, f.arbitration_id, f.data) for f in read_log(local.run_dir / "bus.asc")]
-    assert frames_vcan == frames_local
+    # node processes follow LOCKSTEP_SYNC and answer with acknowledgements; nodes the bench hosts
+    # get their time as an argument and have neither: every other frame is the same, at the same time
+    lockstep = {CODEC[n].frame_id for n in ("LOCKSTEP_SYNC", "LOCKSTEP_ACK_PLANT", "LOCKSTEP_ACK_ECU")}
+
+    def frames(run_dir):
+        return sorted((f.t, f.arbitration_id, f.data) for f in read_log(run_dir / "bus.asc")
+                      if f.arbitration_id not in lockstep)
+
+    frames_vcan, frames_local = frames(vcan_dir), frames(local.run_dir)
+    assert len(frames_vcan) > 100 and frames_vcan == frames_local
 
 
 def test_e2e_counters_are_never_frozen_on_the_wire(vcan_run):
