@@ -9,6 +9,9 @@ import sys
 
 def main() -> int:
     try:
+        from bench.lean_import import prepare
+
+        prepare(sys.argv[1:])
         from bench.cli import main as cli_main
     except KeyboardInterrupt:
         print("clutch-bench: stopped by SIGINT while starting", file=sys.stderr)

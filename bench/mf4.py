@@ -89,13 +89,16 @@ class MF4Stream:
         """Append ``frames`` (in time order, after those appended before)."""
         if not frames:
             return
-        timestamps, records = frame_records(frames, width=self._width)
+        self.append_records(*frame_records(frames, width=self._width))
+
+    def append_records(self, timestamps: np.ndarray, records: np.ndarray) -> None:
+        """Append records made by :func:`frame_records` (in time order, after those appended before)."""
         if not self._started:
             self._started = True
             self._mdf.append(_signal(records, timestamps, self._dbc), comment="CAN bus logging")
         else:
             self._mdf.extend(0, [(timestamps, None), (records, None)])
-        self.frames += len(frames)
+        self.frames += len(records)
 
     def save(self, path: Path, start: datetime) -> Path:
         """Write the file (``start``: the absolute time of t = 0, the measurement start) and let go of the data."""

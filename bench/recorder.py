@@ -37,7 +37,8 @@ from pathlib import Path
 
 import can
 
-from bench.mf4 import MF4_NAME, open_mf4_stream
+from bench.mf4 import MF4_NAME
+from bench.mf4_process import open_mf4_writer
 from hil_common.contract import dbc_path
 from hil_common.errors import OutputError
 from hil_common.textfile import LOG_LIMIT_BYTES, read_bytes
@@ -133,7 +134,8 @@ class Recorder(can.Listener):
         self._pending_msgs: list[can.Message] = []  #: the same frames as handed to the ASC writer
         self._chunk = CHUNK_LOCKSTEP if lockstep else CHUNK_REALTIME
         self._fd = fd
-        self._blf = self._mf4 = None
+        self._blf = None
+        self._mf4 = None
         self._last_frame_t = 0.0
         self.late_frames = 0  #: frames offered after close (a node thread that outlived the run); not logged
         self.times_clamped = 0  #: frames stamped before time 0 (a clock stepped back), logged at 0
@@ -152,6 +154,8 @@ class Recorder(can.Listener):
             self._writer = _ASCWriter(self._file)
         except OSError as exc:
             raise OutputError(f"{self.path}: cannot write the bus log: {exc.strerror or exc}") from exc
+        # the MF4 writer may be a child process that needs its start-up: it begins now, before the run
+        self._mf4 = open_mf4_writer(self.path.with_name(MF4_NAME), dbc=Path(str(dbc_path())), width=64 if fd else 8)
 
     def start_clock(self) -> float:
         """Mark t = 0 of the log now; returns that instant in seconds since 1970 (the wall clock).
@@ -241,8 +245,6 @@ class Recorder(can.Listener):
         # otherwise take the first frame's time cut to milliseconds)
         blf.start_timestamp = 0.0
         self._blf = blf
-        self._mf4 = open_mf4_stream(self.path.with_name(MF4_NAME), dbc=Path(str(dbc_path())),
-                                    width=64 if self._fd else 8)
 
     def flush(self) -> None:
         """Hand what is buffered to the kernel (survives SIGKILL of this process from here on)."""
@@ -271,7 +273,9 @@ class Recorder(can.Listener):
                 self._finish_blf()
                 if self._mf4 is not None:
                     mf4, self._mf4 = self._mf4, None
-                    self.written.append(mf4.save(self.path.with_name(MF4_NAME), self.start))
+                    saved = mf4.save(self.path.with_name(MF4_NAME), self.start)
+                    if saved is not None:  # None: asammdf is missing in the writer's process (it warned)
+                        self.written.append(saved)
             except OSError as exc:
                 raise OutputError(f"{self.path.parent}: cannot finish the bus logs: {exc.strerror or exc}") from exc
 

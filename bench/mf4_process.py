@@ -1,0 +1,198 @@
+"""The run's ``bus.mf4`` written by a child process, so that asammdf never loads in the run's own.
+
+asammdf (with pandas) costs about half a second to import and its appends cost CPU on the run's
+core. A process that has not imported it (the CLI imports python-can without it:
+:mod:`bench.lean_import`) starts ``python -m bench.mf4_process`` when its recorder opens: the
+child imports asammdf on another core while the run sets up and goes. The recorder hands it
+chunks of frames as it did :class:`bench.mf4.MF4Stream`: this side packs them into MDF records
+(:func:`bench.mf4.frame_records`, numpy only) and a writer thread sends them down a pipe, so
+the run never waits for the child; the child appends them to its own :class:`~bench.mf4.MF4Stream`
+and writes ``bus.mf4`` when told to save. What the file holds is the same as in-process.
+
+A child that ends without being told to save (the run was killed, or ended without logs) writes
+nothing: like an in-process stream, a killed run leaves no ``bus.mf4``.
+
+Pipe protocol, child's stdin: messages of a 1-byte kind and a 4-byte little-endian length, then
+the payload: ``C`` a chunk (count, timestamps, records), ``S`` save (JSON: path, ISO start), ``Q``
+quit without saving. The child answers ``S`` with one JSON line on stdout: ``{"path": ...}`` or
+``{"error": ..., "errno": ...}``; if asammdf is missing it answers ``{"missing": ...}`` at once.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import struct
+import subprocess
+import sys
+import threading
+from datetime import datetime
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from bench.mf4 import MISSING, frame_records, record_dtype
+
+log = logging.getLogger(__name__)
+
+_HEAD = struct.Struct("<cI")
+SAVE_TIMEOUT_S = 120.0
+
+
+def open_mf4_writer(path: Path, dbc: Path | None = None, width: int = 8):
+    """The run's MF4 writer: in-process when asammdf is already loaded here, else a child process.
+
+    Returns an object with :class:`bench.mf4.MF4Stream`'s ``add``, ``save`` and ``close``, or
+    None (and a warning) when asammdf is not installed.
+    """
+    if "asammdf" in sys.modules:
+        from bench.mf4 import open_mf4_stream
+
+        return open_mf4_stream(path, dbc, width)
+    return MF4Process.start(path, dbc, width)
+
+
+class MF4Process:
+    """:class:`bench.mf4.MF4Stream` in a child process (see the module docstring)."""
+
+    def __init__(self, process: subprocess.Popen, path: Path, width: int):
+        self._process = process
+        self._path = path
+        self._width = width
+        self._outbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._send_error: OSError | None = None
+        self._sender = threading.Thread(target=self._send_all, name="mf4-writer", daemon=True)
+        self._sender.start()
+        self.frames = 0
+
+    @classmethod
+    def start(cls, path: Path, dbc: Path | None, width: int) -> "MF4Process | None":
+        try:
+            process = subprocess.Popen([sys.executable, "-m", "bench.mf4_process", str(width), str(dbc or "")],
+                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        except OSError as exc:
+            log.warning("%s not written: no process to write it (%s)", path, exc)
+            return None
+        return cls(process, Path(path), width)
+
+    def add(self, frames: Sequence) -> None:
+        """Append ``frames`` (in time order); raises ValueError for a frame wider than the records."""
+        if not frames:
+            return
+        timestamps, records = frame_records(frames, width=self._width)
+        payload = struct.pack("<I", len(frames)) + timestamps.tobytes() + records.tobytes()
+        self._outbox.put(_HEAD.pack(b"C", len(payload)) + payload)
+        self.frames += len(frames)
+
+    def save(self, path: Path, start: datetime) -> Path | None:
+        """Have the child write the file; None when asammdf is missing there; raises OSError when
+        the child could not write it (its reason)."""
+        try:
+            request = json.dumps({"path": str(path), "start": start.isoformat()}).encode()
+            self._outbox.put(_HEAD.pack(b"S", len(request)) + request)
+            self._outbox.put(None)
+            self._sender.join(SAVE_TIMEOUT_S)
+            answer = self._answer()
+        finally:
+            self.close()
+        if "path" in answer:
+            return Path(answer["path"])
+        if "missing" in answer:
+            log.warning("%s not written: %s", path, answer["missing"])
+            return None
+        raise OSError(answer.get("errno") or 0, answer.get("error", "the MF4 process failed"))
+
+    def _answer(self) -> dict:
+        try:
+            out, err = self._process.communicate(timeout=SAVE_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            self._process.kill()
+            self._process.wait()
+            return {"error": f"the MF4 process did not answer within {SAVE_TIMEOUT_S:g} s"}
+        lines = [line for line in out.decode(errors="replace").splitlines() if line.strip()]
+        if not lines:
+            reason = self._send_error or err.decode(errors="replace").strip()[-500:] or f"exit {self._process.returncode}"
+            return {"error": f"the MF4 process ended without an answer: {reason}"}
+        return json.loads(lines[-1])
+
+    def close(self) -> None:
+        """Drop what was appended: the child ends without writing (a no-op after :meth:`save`)."""
+        if self._sender.is_alive():
+            self._outbox.put(_HEAD.pack(b"Q", 0))
+            self._outbox.put(None)
+            self._sender.join(5.0)
+        if self._process.poll() is None:
+            try:
+                self._process.communicate(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                self._process.kill()
+                self._process.wait()
+
+    def _send_all(self) -> None:
+        """The writer thread: every queued message down the pipe, then close it (None ends)."""
+        pipe = self._process.stdin
+        try:
+            while (message := self._outbox.get()) is not None:
+                pipe.write(message)
+        except OSError as exc:  # the child is gone: its answer (or its absence) says why at save
+            self._send_error = exc
+            while self._outbox.get() is not None:
+                pass
+        finally:
+            try:
+                pipe.close()
+            except OSError:
+                pass
+            self._process.stdin = None  # closed here: communicate() then only reads the answer
+
+
+def serve(width: int, dbc: Path | None) -> int:
+    """The child: append the chunks read from stdin, save when asked (see the module docstring)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the process group: the run decides
+    source = sys.stdin.buffer
+    try:
+        from bench.mf4 import MF4Stream
+
+        stream = MF4Stream(dbc, width)
+    except ImportError:
+        _reply({"missing": MISSING})
+        return 0
+    dtype = record_dtype(width)
+    try:
+        while True:
+            head = source.read(_HEAD.size)
+            if len(head) < _HEAD.size:
+                return 0  # the run went away without saving: nothing is written
+            kind, length = _HEAD.unpack(head)
+            payload = source.read(length)
+            if kind == b"C":
+                n = struct.unpack_from("<I", payload)[0]
+                timestamps = np.frombuffer(payload, np.float64, n, 4)
+                records = np.frombuffer(payload, dtype, n, 4 + 8 * n)
+                stream.append_records(timestamps, records)
+            elif kind == b"S":
+                request = json.loads(payload)
+                try:
+                    path = stream.save(Path(request["path"]), datetime.fromisoformat(request["start"]))
+                except OSError as exc:
+                    _reply({"error": str(exc), "errno": exc.errno})
+                else:
+                    _reply({"path": str(path)})
+                return 0
+            else:
+                return 0
+    finally:
+        stream.close()
+
+
+def _reply(answer: dict) -> None:
+    sys.stdout.write(json.dumps(answer) + "\n")
+    sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    sys.exit(serve(int(sys.argv[1]), Path(sys.argv[2]) if sys.argv[2] else None))

@@ -1,0 +1,112 @@
+"""The run's MF4 written by a child process (bench.mf4_process) and python-can imported without
+its MDF support (bench.lean_import): the same file content, the same failure rules."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+import pytest
+from asammdf import MDF
+
+from bench.mf4 import MF4Stream
+from bench.mf4_process import MF4Process
+from bench.recorder import Frame
+
+START = datetime(2026, 1, 2, 3, 4, 5, 678000, tzinfo=timezone.utc)
+
+
+def _frames(n: int, t0: float = 0.0) -> list[Frame]:
+    return [Frame(t0 + k * 1e-3, 0x100 + k % 7, bytes((k + j) % 256 for j in range(k % 9)), is_rx=k % 3 != 0,
+                  is_extended=k % 5 == 0) for k in range(n)]
+
+
+def _content(path: Path) -> dict:
+    with MDF(path) as mdf:
+        out = {name: mdf.get(name).samples.copy() for name in ("CAN_DataFrame.ID", "CAN_DataFrame.IDE",
+                                                               "CAN_DataFrame.DLC", "CAN_DataFrame.DataBytes",
+                                                               "CAN_DataFrame.Dir")}
+        out["t"] = mdf.get("CAN_DataFrame.ID").timestamps.copy()
+        out["start"] = mdf.header.start_time
+        out["attachments"] = len(mdf.attachments)
+    return out
+
+
+def test_a_child_process_writes_what_the_in_process_stream_writes(tmp_path):
+    frames = _frames(3000)
+    here, child = MF4Stream(dbc=None), MF4Process.start(tmp_path / "child.mf4", None, 8)
+    for chunk in (frames[:1000], frames[1000:1001], frames[1001:]):
+        here.add(chunk)
+        child.add(chunk)
+    a = _content(here.save(tmp_path / "here.mf4", START))
+    b = _content(child.save(tmp_path / "child.mf4", START))
+    assert a["start"] == b["start"] == START
+    for key in ("t", "CAN_DataFrame.ID", "CAN_DataFrame.IDE", "CAN_DataFrame.DLC", "CAN_DataFrame.DataBytes",
+                "CAN_DataFrame.Dir"):
+        assert np.array_equal(a[key], b[key]), key
+    assert len(b["t"]) == 3000
+
+
+def test_a_child_that_is_not_told_to_save_writes_nothing(tmp_path):
+    child = MF4Process.start(tmp_path / "bus.mf4", None, 8)
+    child.add(_frames(10))
+    child.close()
+    assert child._process.returncode == 0 and not (tmp_path / "bus.mf4").exists()
+
+
+def test_a_child_that_cannot_write_says_why(tmp_path):
+    child = MF4Process.start(tmp_path / "bus.mf4", None, 8)
+    child.add(_frames(10))
+    (tmp_path / "a-file").write_text("")
+    with pytest.raises(OSError, match="Not a directory|File exists"):  # asammdf makes missing folders
+        child.save(tmp_path / "a-file" / "bus.mf4", START)
+
+
+def test_a_frame_wider_than_the_records_is_refused_on_the_run_side(tmp_path):
+    child = MF4Process.start(tmp_path / "bus.mf4", None, 8)
+    try:
+        with pytest.raises(ValueError, match="12 bytes"):
+            child.add([Frame(0.0, 0x10, bytes(12), is_fd=True)])
+    finally:
+        child.close()
+
+
+def _in_a_fresh_process(code: str) -> dict:
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
+    return json.loads(out.stdout.splitlines()[-1])
+
+
+def test_the_lean_import_leaves_asammdf_out_of_python_can_and_available_afterwards():
+    seen = _in_a_fresh_process(
+        "import json, sys\n"
+        "from bench.lean_import import import_can_without_mdf\n"
+        "import_can_without_mdf()\n"
+        "import can\n"
+        "loaded = 'asammdf' in sys.modules\n"
+        "try:\n"
+        "    can.MF4Writer('/dev/null')\n"
+        "    refused = False\n"
+        "except Exception:\n"
+        "    refused = True\n"
+        "import asammdf\n"
+        "print(json.dumps({'loaded': loaded, 'refused': refused, 'later': asammdf.__name__}))\n")
+    assert seen == {"loaded": False, "refused": True, "later": "asammdf"}
+
+
+def test_a_cli_run_writes_its_mf4_without_loading_asammdf(tmp_path):
+    seen = _in_a_fresh_process(
+        "import json, sys\n"
+        f"sys.argv = ['clutch-bench', 'run', 'demo', '--no-dashboard', '--logs', {str(tmp_path)!r}]\n"
+        "from bench.entry import main\n"
+        "code = main()\n"
+        "print(json.dumps({'code': code, 'asammdf': 'asammdf' in sys.modules}))\n")
+    assert seen == {"code": 0, "asammdf": False}
+    (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    content = _content(run / "bus.mf4")
+    assert content["attachments"] == 1 and len(content["t"]) > 10000
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert len(content["t"]) == metrics["log"]["frames"]
