@@ -4,7 +4,8 @@ Importing matplotlib and drawing the first figure (fonts, caches) cost about as 
 demo run's whole tick loop. A worker process started with the run does that on another core
 while the run goes, then waits; at the end it gets the plot data (:meth:`PlotData.to_request`,
 one JSON line on its stdin: the spill file by name), draws and answers with the paths it wrote
-(one JSON line on its stdout, with its own peak memory). Realtime runs do not start one (its start-up would compete with
+(one JSON line on its stdout, with its own peak memory). It draws with a fork of itself on a
+second core (already warm: each draws every other plot), since the run waits for its plots. Realtime runs do not start one (its start-up would compete with
 the nodes' deadlines); they, ``clutch-bench report`` and any run whose worker is not there or
 fails draw in their own process, with the same :func:`bench.plots.write_plots`.
 
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -23,6 +25,8 @@ from bench.plot_data import PlotData
 
 log = logging.getLogger(__name__)
 ANSWER_TIMEOUT_S = 300.0
+#: processes that draw one run's plots together (forks of the warmed-up worker): one per core, at most
+DRAWING_PROCESSES = 2
 
 
 class PlotWorker:
@@ -82,19 +86,64 @@ def serve() -> None:
     # Ctrl-C reaches the whole process group: the run handles it (an interrupted run still gets its
     # plots); a run that is killed closes this worker's stdin, which ends it
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    from bench.plots import warm_up, write_plots
+    from bench.plots import plot_order, warm_up
 
     warm_up()
     request = sys.stdin.readline()
     if not request.strip():
         return  # the run ended without a report
     request = json.loads(request)
-    data = PlotData.from_request(request["data"])
+    parts = min(DRAWING_PROCESSES, os.cpu_count() or 1)
+    helpers = [_draw_forked(request, (k, parts)) for k in range(1, parts)]
+    paths = _draw(request, (0, parts))
+    for k, helper in enumerate(helpers, start=1):
+        drawn = _collect(helper)
+        paths += drawn if drawn is not None else _draw(request, (k, parts))  # a helper that failed: here
+    paths.sort(key=plot_order)
+    print(json.dumps({"paths": [str(p) for p in paths], "peak_mb": _peak_mb()}), flush=True)
+
+
+def _draw(request: dict, part: tuple[int, int]) -> list[Path]:
+    from bench.plots import write_plots
+
+    data = PlotData.from_request(request["data"])  # its own spill file handle: a forked one shares the offset
     try:
-        paths = write_plots(Path(request["run_dir"]), request["metrics"], data)
+        return write_plots(Path(request["run_dir"]), request["metrics"], data, part)
     finally:
         data.close()
-    print(json.dumps({"paths": [str(p) for p in paths], "peak_mb": _peak_mb()}), flush=True)
+
+
+def _draw_forked(request: dict, part: tuple[int, int]) -> tuple[int, int] | None:
+    """A forked copy of this (warmed-up) worker drawing ``part``: (pid, the pipe its answer comes on)."""
+    try:
+        read_end, write_end = os.pipe()
+        pid = os.fork()
+    except OSError:
+        return None
+    if pid:
+        os.close(write_end)
+        return pid, read_end
+    code = 1
+    try:
+        os.close(read_end)
+        with os.fdopen(write_end, "w") as answer:
+            answer.write(json.dumps([str(p) for p in _draw(request, part)]))
+        code = 0
+    finally:
+        os._exit(code)
+
+
+def _collect(helper: tuple[int, int] | None) -> list[Path] | None:
+    """The paths a forked helper drew; None when it failed."""
+    if helper is None:
+        return None
+    pid, read_end = helper
+    with os.fdopen(read_end) as answer:
+        text = answer.read()
+    _, status = os.waitpid(pid, 0)
+    if status != 0 or not text:
+        return None
+    return [Path(p) for p in json.loads(text)]
 
 
 def _peak_mb() -> float | None:

@@ -39,6 +39,12 @@ def decimate(t: np.ndarray, y: np.ndarray, points: int = MAX_POINTS) -> tuple[np
     return t[idx], y[idx]
 
 
+def plot_order(path: Path) -> tuple[int, str]:
+    """The place of a plot :func:`write_plots` wrote among the others: the shifts in order, then the rest."""
+    digits = "".join(c for c in path.stem if c.isdigit())
+    return (int(digits), "") if path.stem.startswith("shift") and digits else (1 << 30, path.stem)
+
+
 def _rms_text(shift: dict) -> str:
     """The shift's rms error in mm as summary.md writes it: n/a when not available, - when not computed."""
     if "rms_error" in shift.get("not_available", {}):
@@ -62,19 +68,34 @@ def warm_up() -> None:
     fig.savefig(io.BytesIO(), format="png", dpi=DPI, pil_kwargs=PNG)
 
 
-def write_plots(run_dir: Path, metrics: dict, data: PlotData | None) -> list[Path]:
+def write_plots(run_dir: Path, metrics: dict, data: PlotData | None, part: tuple[int, int] = (0, 1)) -> list[Path]:
     """Position vs reference, pressure vs reference, valve current per shift; tracking error.
 
     A reference the ECU's catalogue does not carry is not drawn (the legend says so); nothing is
     drawn without any true-position sample.
+
+    Args:
+        part: (k, n): draw only the k-th of every n plots (the shifts in order, then the tracking
+            error), so that n processes draw a run's plots together; (0, 1) draws them all.
     """
     if data is None or "true_position" not in data.seen:
         return []
+    k_part, n_parts = part
+    plot_dir = Path(run_dir) / "plots"
+    plot_dir.mkdir(exist_ok=True)
+    order = [s["index"] for s in metrics["shifts"]]  #: the plots in order: the shifts, then the tracking error
+    mine = {index for n, index in enumerate(order) if n % n_parts == k_part}
+    paths = _shift_plots(plot_dir, metrics, data, mine) if mine else []
+    if "position_ref" in data.seen and len(order) % n_parts == k_part:  # no x*: no tracking error to draw
+        paths.append(_tracking_plot(plot_dir, metrics["t_start"], data))
+    return paths
+
+
+def _shift_plots(plot_dir: Path, metrics: dict, data: PlotData, shifts: set[int]) -> list[Path]:
+    """One figure, its lines given each shift's data in turn (those in ``shifts``)."""
     from matplotlib.figure import Figure
 
     absent = set(metrics.get("catalogue", {}).get("absent", []))
-    plot_dir = Path(run_dir) / "plots"
-    plot_dir.mkdir(exist_ok=True)
     t_log = metrics["t_start"]
     by_index = {s["index"]: s for s in metrics["shifts"]}
     paths = []
@@ -94,7 +115,7 @@ def write_plots(run_dir: Path, metrics: dict, data: PlotData | None) -> list[Pat
     ax[2].set_xlabel("time [s]")
     for record, curves in data.shifts():
         s = by_index.get(record.index)
-        if s is None:
+        if s is None or record.index not in shifts:
             continue
         t0 = record.t_request - t_log
         for k, q, scale, *_ in CURVES:
@@ -109,8 +130,12 @@ def write_plots(run_dir: Path, metrics: dict, data: PlotData | None) -> list[Pat
         path = plot_dir / f"shift{s['index'] + 1:02d}.png"
         fig.savefig(path, dpi=DPI, pil_kwargs=PNG)
         paths.append(path)
-    if "position_ref" not in data.seen:
-        return paths  # no x*: no tracking error to draw
+    return paths
+
+
+def _tracking_plot(plot_dir: Path, t_log: float, data: PlotData) -> Path:
+    from matplotlib.figure import Figure
+
     t, e = data.tracking.series()
     fig = Figure(figsize=(8, 3.5))
     fig.subplots_adjust(bottom=0.16)  # room for the time axis' label
@@ -122,4 +147,4 @@ def write_plots(run_dir: Path, metrics: dict, data: PlotData | None) -> list[Pat
     ax.grid(True, alpha=0.3)
     path = plot_dir / "tracking_error.png"
     fig.savefig(path, dpi=DPI, pil_kwargs=PNG)
-    return paths + [path]
+    return path
