@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from bench.logs import read_log, read_run_log
+from raw_sockets import wait_until_listening
 
 pytestmark = pytest.mark.vcan
 
@@ -46,16 +47,6 @@ def _cli(*args) -> list[str]:
     return [sys.executable, "-m", "bench.cli", *map(str, args)]
 
 
-def _wait_listening(limit_s: float = 30.0) -> None:
-    """Until candump's raw socket is bound (no frame sent before it listens)."""
-    rcvlist = Path("/proc/net/can/rcvlist_all")
-    end = time.monotonic() + limit_s
-    while time.monotonic() < end:
-        if rcvlist.exists() and "vcan" in rcvlist.read_text():
-            return
-        time.sleep(0.1)
-
-
 @pytest.fixture(scope="module")
 def captured_run(tmp_path_factory, vcan_channel) -> tuple[Path, Path, Path]:
     """(run folder, candump -L capture, scenario file) of one run of the three node processes."""
@@ -66,7 +57,7 @@ def captured_run(tmp_path_factory, vcan_channel) -> tuple[Path, Path, Path]:
     with open(capture, "w") as out:
         candump = subprocess.Popen(["candump", "-L", vcan_channel], stdout=out, stdin=subprocess.DEVNULL)
         try:
-            _wait_listening()
+            wait_until_listening()
             proc = subprocess.run(_cli("run", scenario, "--logs", tmp / "logs", "--no-dashboard", "--interface",
                                        "socketcan", "--channel", vcan_channel),
                                   capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=900)

@@ -30,6 +30,7 @@ from hil_common.bus import embedded_settings
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: the shared catalogue helpers
 from catalogues.compare import (FD_DBC, FIGURES, SUPPLIER_DBC, SUPPLIER_MAPPING,  # noqa: E402
                                 differences_beyond_quantisation)
+from raw_sockets import wait_until_listening  # noqa: E402
 
 pytestmark = pytest.mark.vcan
 
@@ -68,16 +69,6 @@ def scenario(catalogue: dict | None):
     return from_dict(tomllib.loads(scenario_toml(catalogue)))
 
 
-def _wait_listening(limit_s: float = 30.0) -> None:
-    """Until candump's raw socket is bound (no frame sent before it listens)."""
-    rcvlist = Path("/proc/net/can/rcvlist_all")
-    end = time.monotonic() + limit_s
-    while time.monotonic() < end:
-        if rcvlist.exists() and "vcan" in rcvlist.read_text():
-            return
-        time.sleep(0.1)
-
-
 def _captured_run(catalogue: dict, tmp: Path, channel: str, *extra: str):
     """``clutch-bench run`` with the plant and the ECU as node processes on ``channel``, as a user
     starts it: (metrics, run folder, candump -L frames)."""
@@ -87,7 +78,7 @@ def _captured_run(catalogue: dict, tmp: Path, channel: str, *extra: str):
     with open(capture, "w") as out:
         candump = subprocess.Popen(["candump", "-L", channel], stdout=out, stdin=subprocess.DEVNULL)
         try:
-            _wait_listening()
+            wait_until_listening()
             proc = subprocess.run([sys.executable, "-m", "bench.cli", "run", str(scenario_file), "--logs",
                                    str(tmp / "logs"), "--no-dashboard", "--interface", "socketcan", "--channel",
                                    channel, *extra], capture_output=True, text=True, stdin=subprocess.DEVNULL,

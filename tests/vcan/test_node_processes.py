@@ -27,6 +27,7 @@ from bench.scenario import load
 from hil_common.bus import embedded_settings
 from hil_common.codec import Codec
 from hil_common.contract import dbc_path
+from raw_sockets import wait_until_listening
 
 pytestmark = pytest.mark.vcan
 
@@ -92,7 +93,7 @@ def vcan_run(scenario_file, tmp_path_factory, vcan_channel) -> tuple[Path, Path]
     with open(dump, "w") as out:
         candump = subprocess.Popen(["candump", "-L", vcan_channel], stdout=out, stdin=subprocess.DEVNULL)
         try:
-            _wait_listening()
+            wait_until_listening()
             run_dir = _run_on_vcan(scenario_file, tmp / "logs", vcan_channel)
         finally:
             candump.send_signal(signal.SIGINT)
@@ -146,16 +147,6 @@ def test_e2e_counters_are_never_frozen_on_the_wire(vcan_run):
                  or re.search(r" :: (\w+)\(", line).group(1) not in names]
     assert not undecoded[:5]
     assert any(" :: SENSOR_FRAME(" in line for line in lines)
-
-
-def _wait_listening(limit_s: float = 30.0) -> None:
-    """Wait until a raw CAN socket is bound (candump's), so no frame is lost before it listens."""
-    end = time.monotonic() + limit_s
-    while time.monotonic() < end:
-        text = Path("/proc/net/can/rcvlist_all").read_text() if Path("/proc/net/can/rcvlist_all").exists() else ""
-        if "vcan" in text:
-            return
-        time.sleep(0.1)
 
 
 class _Node:
