@@ -108,16 +108,18 @@ def rebuild_report(run_dir: Path | None = None, *, log: Path | None = None, scen
         if not run_dir.is_dir():
             raise ConfigError(must_be("RUN_DIR", "a run folder", str(run_dir)))
     the_scenario = report_scenario(run_dir, scenario, catalogue)
-    source = read_source(run_dir, log, log_channel=log_channel, time_base=time_base, scenario=the_scenario)
+    info = _lenient_json(run_dir / "run.json") if run_dir is not None else {}
+    source = read_source(run_dir, log, log_channel=log_channel, time_base=time_base, scenario=the_scenario,
+                         run_info=info)
     out = check_output_folder(Path(out) if out is not None else run_dir if run_dir is not None
                               else default_out(Path(log), "report"), "--out")
-    bus = _lenient_json(run_dir / "run.json").get("bus") if run_dir is not None else None
+    bus = info.get("bus")
     acc = accumulator(the_scenario)
     for frame in source.frames:  # one by one, as the live run fed its own
         acc.add(frame)
     metrics = results(acc, bus=bus if isinstance(bus, dict) else None)
     metrics["log"] = {**source.as_dict(), "absent_messages": absent_messages(metrics)}
-    metrics["run"] = _run_status(run_dir, source) if run_dir is not None else _log_status(source)
+    metrics["run"] = _run_status(run_dir, info, source) if run_dir is not None else _log_status(source)
     if metrics["run"]["status"] != "completed":
         metrics["passed"] = False
     remove_outputs(out)
@@ -129,14 +131,17 @@ def rebuild_report(run_dir: Path | None = None, *, log: Path | None = None, scen
 
 
 def read_source(run_dir: Path | None, log: Path | None, *, log_channel: str | None = None,
-                time_base: str = "auto", scenario: Scenario | None = None, messages=None) -> BusLog:
+                time_base: str = "auto", scenario: Scenario | None = None, messages=None,
+                run_info: dict | None = None) -> BusLog:
     """The frames a report (or an export) is made from: ``log`` if given, else the run folder's log.
 
     29-bit frames of a foreign log are used when the scenario's catalogue (default: the
-    project's) has 29-bit messages; otherwise they are counted as not used.
+    project's) has 29-bit messages; otherwise they are counted as not used. ``run_info``: the
+    run folder's ``run.json`` when the caller has read it already.
     """
     if log is None:
-        return read_run_log(run_dir, time_base=time_base, tick_s=_lockstep_tick(run_dir, scenario))
+        info = run_info if run_info is not None else _lenient_json(Path(run_dir) / "run.json")
+        return read_run_log(run_dir, time_base=time_base, tick_s=_lockstep_tick(info, scenario))
     if messages is None and scenario is not None:
         messages = scenario.mapping.catalogue.messages
     if messages is None:
@@ -149,9 +154,8 @@ def read_source(run_dir: Path | None, log: Path | None, *, log_channel: str | No
     return on_ticks(reading, time_base, tick_s)
 
 
-def _lockstep_tick(run_dir: Path, scenario: Scenario | None) -> float | None:
+def _lockstep_tick(info: dict, scenario: Scenario | None) -> float | None:
     """The tick of a lockstep run (run.json's clock, the scenario's tick); None otherwise."""
-    info = _lenient_json(Path(run_dir) / "run.json")
     if scenario is None or info.get("clock", "lockstep") != "lockstep":
         return None
     return scenario.lockstep_tick_s
@@ -181,9 +185,9 @@ def absent_messages(metrics: dict) -> list[str]:
     return sorted(name for name, m in metrics.get("messages", {}).items() if m.get("frames") == 0)
 
 
-def _run_status(run_dir: Path, reading: BusLog) -> dict:
-    """How the run was made (run.json) and how it ended; ``incomplete`` whenever the log is."""
-    info, notes = _lenient_json(run_dir / "run.json"), []
+def _run_status(run_dir: Path, info: dict, reading: BusLog) -> dict:
+    """How the run was made (``info``: its run.json) and how it ended; ``incomplete`` whenever the log is."""
+    notes = []
     previous = _lenient_json(run_dir / "metrics.json").get("run", {})
     ended = info.get("ended") if isinstance(info.get("ended"), dict) else {}
     run = {k: previous[k] for k in ("clock", "bus", "processes", "real_ecu", "tick_s") if k in previous}
