@@ -12,14 +12,15 @@ MDF through python-can, import it whole.
 
 from __future__ import annotations
 
-import importlib.abc
 import sys
 
 #: the commands that read or write MDF through python-can's own classes
 NEEDS_PYTHON_CAN_MDF = frozenset({"report", "export"})
 
 
-class _NoAsammdf(importlib.abc.MetaPathFinder):
+class _NoAsammdf:
+    """A meta path finder (importlib.abc's protocol; its module costs start-up time) that refuses asammdf."""
+
     def find_spec(self, name, path=None, target=None):
         if name == "asammdf" or name.startswith("asammdf."):
             raise ModuleNotFoundError(f"{name} is left out of python-can's import (bench.lean_import)", name=name)
