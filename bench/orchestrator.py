@@ -105,6 +105,9 @@ class RunOptions:
     #: callables handed every frame the recorder logs, in order, besides the run's metrics (live tools, tests)
     frame_sinks: tuple[Callable, ...] = ()
     plot_worker: bool = True  #: lockstep: draw the plots in a worker process started with the run
+    #: write bus.mf4 in a child process (bench.mf4_process) when asammdf is not loaded in this one
+    #: (the CLI's ``run``: the import and the appends stay off the run's core)
+    mf4_process: bool = False
 
 
 @dataclass
@@ -215,7 +218,8 @@ class Orchestrator:
             recorder = self.recorder = Recorder(self.run_dir, lockstep=self.clock == "lockstep",
                                                 log_epoch=self.options.log_epoch,
                                                 sinks=(self.accumulator.add, *self.options.frame_sinks),
-                                                fd=any(m.is_fd for m in self.scenario.mapping.catalogue.messages))
+                                                fd=any(m.is_fd for m in self.scenario.mapping.catalogue.messages),
+                                                mf4_process=self.options.mf4_process)
             self.host.probe(lambda settings: open_bus(settings))  # the bench's own trouble with the bus is told as such, before any node starts
             self.host.start(self.run_dir, self._open, ready_timeout_s=self.options.ready_timeout_s,
                             stop=self.stop_event)

@@ -121,10 +121,12 @@ class Recorder(can.Listener):
             (bit-identical files between runs); None: the real start time.
         sinks: callables handed every logged :class:`Frame`, in order (after it is in the log).
         fd: the bus carries CAN FD frames (the MF4 records are 64 bytes wide, else 8).
+        mf4_process: write ``bus.mf4`` in a child process if asammdf is not loaded in this one
+            (:func:`bench.mf4_process.open_mf4_writer`).
     """
 
     def __init__(self, run_dir: Path, *, lockstep: bool, log_epoch: datetime | None = None, sinks=(),
-                 fd: bool = False):
+                 fd: bool = False, mf4_process: bool = False):
         self.path = Path(run_dir) / LOG_NAME
         self.frames = 0  #: frames logged
         self.sinks = list(sinks)
@@ -155,7 +157,8 @@ class Recorder(can.Listener):
         except OSError as exc:
             raise OutputError(f"{self.path}: cannot write the bus log: {exc.strerror or exc}") from exc
         # the MF4 writer may be a child process that needs its start-up: it begins now, before the run
-        self._mf4 = open_mf4_writer(self.path.with_name(MF4_NAME), dbc=Path(str(dbc_path())), width=64 if fd else 8)
+        self._mf4 = open_mf4_writer(self.path.with_name(MF4_NAME), dbc=Path(str(dbc_path())), width=64 if fd else 8,
+                                    child=mf4_process)
 
     def start_clock(self) -> float:
         """Mark t = 0 of the log now; returns that instant in seconds since 1970 (the wall clock).

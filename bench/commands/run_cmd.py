@@ -88,7 +88,7 @@ def run(args, argv) -> int:
     options = RunOptions(clock=args.clock, logs_dir=args.logs, real_ecu=args.real_ecu, argv=["clutch-bench", *argv],
                          pace=args.pace, stop=flag.event if flag is not None else None, log_epoch=args.log_epoch,
                          attach=parse_roles(args.attach), bus_timing=args.bus_timing,
-                         realtime=realtime_options(args))
+                         realtime=realtime_options(args), mf4_process=True)
     if args.ack_timeout is not None:
         options.ack_timeout_s = args.ack_timeout
     if args.bus_load_limit is not None:
