@@ -170,6 +170,11 @@ class RunAccumulator:
             if decoded:
                 self._instant.append((t, decoded))
 
+    def add_chunk(self, chunk) -> None:
+        """The frames of a :class:`bench.recorder.FrameChunk`, in order (the same as :meth:`add` on each)."""
+        for frame in chunk.frames():
+            self.add(frame)
+
     def _take_instant(self) -> None:
         """Apply one instant's samples: requests and references first, then the truth."""
         samples, self._instant = self._instant, []

@@ -38,32 +38,36 @@ def record_dtype(data_bytes: int) -> np.dtype:
     ])
 
 
-def frame_records(frames: Sequence, width: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+def frame_records(frames, width: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Timestamps (s from the log's start) and ``CAN_DataFrame`` records of the recorder's frames.
 
     Args:
+        frames: a :class:`bench.recorder.FrameChunk`, or a sequence of frames (``t``,
+            ``arbitration_id``, ``data``, ``is_rx``, optionally ``is_extended``, ``is_fd``, ``bitrate_switch``).
         width: the records' data width (8 or 64 bytes); None: 8 unless a frame is longer.
     """
     from can.util import len2dlc
 
-    n = len(frames)
-    lengths = np.fromiter((len(f.data) for f in frames), np.uint8, n)
+    from bench.recorder import BRS, EXTENDED, FD, RX, FrameChunk
+
+    chunk = frames if isinstance(frames, FrameChunk) else FrameChunk.from_frames(frames)
+    n = len(chunk)
+    lengths = chunk.lengths
     if width is None:
         width = 8 if n == 0 or lengths.max() <= 8 else 64
     elif n and lengths.max() > width:
         raise ValueError(f"a frame of {int(lengths.max())} bytes in an MDF channel group of {width}-byte records")
     records = np.zeros(n, dtype=record_dtype(width))
     records["CAN_DataFrame.BusChannel"] = BUS_CHANNEL
-    records["CAN_DataFrame.ID"] = np.fromiter((f.arbitration_id for f in frames), np.uint32, n)
+    records["CAN_DataFrame.ID"] = chunk.arbitration_id
     records["CAN_DataFrame.DataLength"] = lengths
     records["CAN_DataFrame.DLC"] = lengths if width == 8 else [len2dlc(int(k)) for k in lengths]
-    records["CAN_DataFrame.IDE"] = np.fromiter((getattr(f, "is_extended", False) for f in frames), np.uint8, n)
-    records["CAN_DataFrame.EDL"] = np.fromiter((getattr(f, "is_fd", False) for f in frames), np.uint8, n) | (lengths > 8)
-    records["CAN_DataFrame.BRS"] = np.fromiter((getattr(f, "bitrate_switch", False) for f in frames), np.uint8, n)
-    records["CAN_DataFrame.Dir"] = np.fromiter((0 if f.is_rx else 1 for f in frames), np.uint8, n)  # 0 Rx, 1 Tx
-    payload = b"".join(bytes(f.data).ljust(width, b"\0") for f in frames)
-    records["CAN_DataFrame.DataBytes"] = np.frombuffer(payload, np.uint8).reshape(n, width)
-    timestamps = np.fromiter((f.t for f in frames), np.float64, n)
+    records["CAN_DataFrame.IDE"] = chunk.flag(EXTENDED)
+    records["CAN_DataFrame.EDL"] = chunk.flag(FD) | (lengths > 8)
+    records["CAN_DataFrame.BRS"] = chunk.flag(BRS)
+    records["CAN_DataFrame.Dir"] = ~chunk.flag(RX)  # 0 Rx, 1 Tx
+    records["CAN_DataFrame.DataBytes"] = chunk.payloads(width)
+    timestamps = np.array(chunk.t, dtype=np.float64)
     return timestamps, records
 
 
@@ -85,8 +89,9 @@ class MF4Stream:
         self._started = False
         self.frames = 0
 
-    def add(self, frames: Sequence) -> None:
-        """Append ``frames`` (in time order, after those appended before)."""
+    def add(self, frames) -> None:
+        """Append ``frames`` (a :class:`bench.recorder.FrameChunk` or a sequence of frames, in time
+        order, after those appended before)."""
         if not frames:
             return
         timestamps, records = frame_records(frames, width=self._width)

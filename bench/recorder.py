@@ -10,11 +10,14 @@ neither.
 
 One lock guards the log: frames are written by the bench's thread and flushed by the realtime
 watcher, and a text stream must not be used by two threads at once. Nothing grows with the run:
-a frame is written to the ASC log, then kept in a short pending chunk that goes, once full, to
-the BLF writer (``bus.blf.part`` during the run, renamed when closed), to the MDF stream (asammdf's
-own temporary file) and to the recorder's sinks (the run's metrics accumulator,
-:mod:`bench.metric_stream`); at the end the last chunk goes too. So the log, the BLF and MF4 copies
-and the metrics always hold the same frames.
+a frame's raw fields (time, identifier, flags, payload) are appended to the columns of a short
+pending chunk (:class:`FrameChunk`); its ASC lines are written, in one pass, at every flush and
+when the chunk is full, and the full chunk goes to the BLF writer (``bus.blf.part`` during the
+run, renamed when closed), to the MDF stream (asammdf's own temporary file) and to the recorder's
+sinks (the run's metrics accumulator, :mod:`bench.metric_stream`); at the end the last chunk goes
+too. So the log, the BLF and MF4 copies and the metrics always hold the same frames. (Per frame,
+python-can's writers and a ``can.Message`` for them cost about 10 us; the chunk's lines and BLF
+objects are made in one pass, in the writers' own formats, byte for byte.)
 
 Times: frames carry seconds from the log's start, from one clock (virtual time in lockstep, the
 bus's own timestamps since the start in realtime: :class:`Recorder`), and every file's header
@@ -31,11 +34,17 @@ import io
 import re
 import threading
 import time
+from array import array
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
 import can
+import numpy as np
+from can.io.blf import CAN_FD_MESSAGE, CAN_MESSAGE, CAN_MSG_EXT, EDL, TIME_ONE_NANS
+from can.io.blf import BRS as BLF_BRS
+from can.io.blf import DIR as BLF_DIR
+from can.util import len2dlc
 
 from bench.mf4 import MF4_NAME, open_mf4_stream
 from hil_common.contract import dbc_path
@@ -49,6 +58,9 @@ PART = ".part"  #: the suffix of the BLF log while it is written
 #: chunks are large (fewer calls); a realtime run's small (the work spread thin over the loop)
 CHUNK_LOCKSTEP, CHUNK_REALTIME = 4096, 32
 END_MARKER = "End TriggerBlock"
+#: a frame's flags in a :class:`FrameChunk`
+RX, EXTENDED, FD, BRS = 1, 2, 4, 8
+CHANNEL = 0  #: the channel the logs give the bench's bus (python-can's writers write it as 1)
 
 
 @dataclass(frozen=True)
@@ -69,6 +81,52 @@ class Frame:
         return self.arbitration_id, self.is_extended
 
 
+class FrameChunk:
+    """Frames as columns: times (s), identifiers, flags (:data:`RX`, :data:`EXTENDED`, :data:`FD`,
+    :data:`BRS`) and payloads, in log order (what the recorder hands its copies and sinks)."""
+
+    __slots__ = ("t", "arbitration_id", "flags", "data", "_lengths")
+
+    def __init__(self, t: np.ndarray, arbitration_id: np.ndarray, flags: np.ndarray, data: list[bytes]):
+        self.t, self.arbitration_id, self.flags, self.data = t, arbitration_id, flags, data
+        self._lengths = None
+
+    @classmethod
+    def from_frames(cls, frames) -> "FrameChunk":
+        """The chunk of :class:`Frame` objects (or anything with their fields)."""
+        n = len(frames)
+        flags = np.fromiter(((RX if f.is_rx else 0) | (EXTENDED if getattr(f, "is_extended", False) else 0)
+                             | (FD if getattr(f, "is_fd", False) else 0)
+                             | (BRS if getattr(f, "bitrate_switch", False) else 0) for f in frames), np.uint8, n)
+        return cls(np.fromiter((f.t for f in frames), np.float64, n),
+                   np.fromiter((f.arbitration_id for f in frames), np.uint32, n), flags,
+                   [bytes(f.data) for f in frames])
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    @property
+    def lengths(self) -> np.ndarray:
+        """Payload lengths (bytes)."""
+        if self._lengths is None:
+            self._lengths = np.fromiter(map(len, self.data), np.uint8, len(self.data))
+        return self._lengths
+
+    def flag(self, bit: int) -> np.ndarray:
+        """Whether each frame has ``bit`` (one of the flags), as booleans."""
+        return (self.flags & bit) != 0
+
+    def payloads(self, width: int) -> np.ndarray:
+        """The payloads as rows of ``width`` bytes (zero-padded, longer ones cut)."""
+        joined = b"".join(d[:width].ljust(width, b"\0") for d in self.data)
+        return np.frombuffer(joined, np.uint8).reshape(len(self.data), width)
+
+    def frames(self) -> list[Frame]:
+        """The chunk as :class:`Frame` objects."""
+        return [Frame(t, i, d, bool(f & RX), bool(f & EXTENDED), bool(f & FD), bool(f & BRS))
+                for t, i, f, d in zip(self.t.tolist(), self.arbitration_id.tolist(), self.flags.tolist(), self.data)]
+
+
 def asc_date(moment: datetime) -> str:
     """``moment`` as CANoe writes an ASC date in English: local time, 12-hour clock, milliseconds.
 
@@ -87,7 +145,13 @@ def _milliseconds(moment: datetime) -> datetime:
 
 
 class _ASCWriter(can.ASCWriter):
-    """python-can's ASC writer with the log's start in the header and frame times from that start."""
+    """python-can's ASC writer with the log's start in the header, frame times from that start, and
+    a chunk of frames written at once (:meth:`write_frames`)."""
+
+    def __init__(self, file):
+        super().__init__(file)
+        #: (id, flags, length) -> the frame line's text before and after the payload
+        self._fixed_parts: dict[tuple[int, int, int], tuple[str, str]] = {}
 
     def write_header(self, start: datetime) -> None:
         self.file.seek(0)
@@ -100,7 +164,111 @@ class _ASCWriter(can.ASCWriter):
         self.started = self.last_timestamp = 0.0  # frame times are already relative to the start
         self.log_event("Start of measurement", 0.0)
 
+    def write_frames(self, t: list[float], arbitration_id: list[int], flags: list[int], data: list[bytes]) -> None:
+        """Frame lines (times, identifiers, flags and payloads in log order) in one write: the
+        lines python-can's ``on_message_received`` writes for these data frames on channel
+        :data:`CHANNEL`, byte for byte; each message's fixed part is python-can's, formatted once."""
+        lines, fixed_parts, event = [], self._fixed_parts, self.FORMAT_EVENT
+        last_t, stamp = None, ""
+        for t_, i, f, d in zip(t, arbitration_id, flags, data):
+            if t_ != last_t or not t_:  # the time's text once per instant (0.0 == -0.0 but prints apart)
+                last_t, stamp = t_, event.format(timestamp=t_, message="")[:-1]
+            key = (i, f, len(d))
+            fixed = fixed_parts.get(key)
+            if fixed is None:
+                fixed = fixed_parts[key] = self._fixed(i, f, len(d))
+            lines.append(f"{stamp}{fixed[0]}{d.hex(' ').upper()}{fixed[1]}")
+        self.file.write("".join(lines))
 
+    def _fixed(self, arbitration_id: int, flags: int, length: int) -> tuple[str, str]:
+        """python-can's line of such a frame at time 0 without the time: the text before and after the payload."""
+        msg = can.Message(timestamp=0.0, arbitration_id=arbitration_id, data=bytes(length),
+                          is_extended_id=bool(flags & EXTENDED), is_fd=bool(flags & FD),
+                          bitrate_switch=bool(flags & BRS), is_rx=bool(flags & RX), channel=CHANNEL, check=False)
+        msg.data = _PayloadMark(length)
+        file, self.file = self.file, io.StringIO()
+        try:
+            can.ASCWriter.on_message_received(self, msg)
+            line = self.file.getvalue()
+        finally:
+            self.file = file
+        stamp = self.FORMAT_EVENT.format(timestamp=0.0, message="")[:-1]
+        assert line.startswith(stamp) and line.count(_PayloadMark.MARK) == 1, line
+        before, after = line[len(stamp):].split(_PayloadMark.MARK)
+        return before, after
+
+
+class _PayloadMark(bytearray):
+    """A payload of some length whose hex text is a mark: where python-can's line puts the data."""
+
+    MARK = "\x00"
+
+    def hex(self, *args) -> str:
+        return self.MARK
+
+
+class _BLFWriter(can.BLFWriter):
+    """python-can's BLF writer fed a chunk at a time: the chunk's objects made in one numpy pass,
+    byte for byte the ones its ``on_message_received`` makes (CAN_MESSAGE, CAN_FD_MESSAGE, channel
+    :data:`CHANNEL` + 1, times in ns from ``start_timestamp``), then cut into its containers."""
+
+    def add_chunk(self, chunk: FrameChunk) -> None:
+        fd = chunk.flag(FD)
+        if not fd.any():
+            blob = self._objects(chunk, _BLF_CLASSIC, CAN_MESSAGE, slice(None), 8).tobytes()
+        elif fd.all():
+            blob = self._objects(chunk, _BLF_FD, CAN_FD_MESSAGE, slice(None), 64).tobytes()
+        else:  # both kinds: each kind in one pass, then the objects in log order
+            rows = np.flatnonzero(~fd), np.flatnonzero(fd)
+            classic = self._objects(chunk, _BLF_CLASSIC, CAN_MESSAGE, rows[0], 8)
+            fds = self._objects(chunk, _BLF_FD, CAN_FD_MESSAGE, rows[1], 64)
+            parts, at = [], {}
+            at.update((r, classic[k].tobytes()) for k, r in enumerate(rows[0].tolist()))
+            at.update((r, fds[k].tobytes()) for k, r in enumerate(rows[1].tolist()))
+            blob = b"".join(at[r] for r in range(len(chunk)))
+        self._buffer.append(blob)
+        self._buffer_size += len(blob)
+        self.object_count += len(chunk)
+        while self._buffer_size >= self.max_container_size:
+            self._flush()  # python-can's own: one container of max_container_size, the rest kept
+        self.stop_timestamp = float(chunk.t[-1])
+
+    def _objects(self, chunk: FrameChunk, dtype: np.dtype, obj_type: int, rows, width: int) -> np.ndarray:
+        t, ids, flags = chunk.t[rows], chunk.arbitration_id[rows], chunk.flags[rows]
+        data = [chunk.data[r] for r in np.arange(len(chunk))[rows].tolist()]
+        lengths = np.fromiter(map(len, data), np.uint8, len(data))
+        out = np.zeros(len(data), dtype)
+        out["signature"] = b"LOBJ"
+        out["header_size"] = 32
+        out["header_version"] = 1
+        out["obj_size"] = dtype.itemsize
+        out["obj_type"] = obj_type
+        out["time_flags"] = TIME_ONE_NANS
+        # python-can: int((timestamp - start_timestamp) * 1e9), at least 0
+        out["timestamp"] = np.maximum(((t - self.start_timestamp) * 1e9).astype(np.int64), 0).astype(np.uint64)
+        out["channel"] = CHANNEL + 1
+        out["flags"] = np.where(flags & RX, 0, BLF_DIR)
+        out["arbitration_id"] = ids | np.where(flags & EXTENDED, CAN_MSG_EXT, 0).astype(np.uint32)
+        joined = b"".join(d[:width].ljust(width, b"\0") for d in data)
+        out["data"] = np.frombuffer(joined, np.uint8).reshape(len(data), width)
+        if obj_type == CAN_MESSAGE:
+            out["dlc"] = lengths
+        else:
+            out["dlc"] = [len2dlc(int(n)) for n in lengths]
+            out["fd_flags"] = EDL | np.where(flags & BRS, BLF_BRS, 0)
+            out["valid_data_bytes"] = lengths
+        return out
+
+
+_BLF_HEADER = [("signature", "S4"), ("header_size", "<u2"), ("header_version", "<u2"), ("obj_size", "<u4"),
+               ("obj_type", "<u4"), ("time_flags", "<u4"), ("client_index", "<u2"), ("object_version", "<u2"),
+               ("timestamp", "<u8")]
+#: python-can's CAN_MSG_STRUCT ("<HBBL8s") and CAN_FD_MSG_STRUCT ("<HBBLLBBB5x64s") behind the object header
+_BLF_CLASSIC = np.dtype(_BLF_HEADER + [("channel", "<u2"), ("flags", "u1"), ("dlc", "u1"), ("arbitration_id", "<u4"),
+                                       ("data", "u1", (8,))])
+_BLF_FD = np.dtype(_BLF_HEADER + [("channel", "<u2"), ("flags", "u1"), ("dlc", "u1"), ("arbitration_id", "<u4"),
+                                  ("frame_length", "<u4"), ("bit_count", "u1"), ("fd_flags", "u1"),
+                                  ("valid_data_bytes", "u1"), ("reserved", "V5"), ("data", "u1", (64,))])
 
 
 class Recorder(can.Listener):
@@ -127,10 +295,12 @@ class Recorder(can.Listener):
         self.path = Path(run_dir) / LOG_NAME
         self.frames = 0  #: frames logged
         self.sinks = list(sinks)
+        #: per sink: its chunk call (an accumulator's ``add_chunk``) or None (handed Frame by Frame)
+        self._chunk_calls = [_chunk_call(sink) for sink in self.sinks]
         self.notes: list[str] = []  #: trouble with a log copy (the ASC log is whole regardless)
         self.lockstep = lockstep
-        self._pending: list[Frame] = []
-        self._pending_msgs: list[can.Message] = []  #: the same frames as handed to the ASC writer
+        self._new_columns()
+        self._in_asc = 0  #: pending frames whose lines are in the ASC log
         self._chunk = CHUNK_LOCKSTEP if lockstep else CHUNK_REALTIME
         self._fd = fd
         self._blf = self._mf4 = None
@@ -190,11 +360,9 @@ class Recorder(can.Listener):
         if not t >= 0.0:  # ASC has no negative times (python-can's reader would skip the line)
             t = 0.0
             self.times_clamped += 1
+        flags = (RX if is_rx else 0) | (EXTENDED if msg.is_extended_id else 0) | (
+            (FD | BRS if msg.bitrate_switch else FD) if msg.is_fd else 0)
         data = bytes(msg.data)
-        extended, fd, brs = bool(msg.is_extended_id), bool(msg.is_fd), bool(msg.is_fd and msg.bitrate_switch)
-        out = can.Message(timestamp=t, arbitration_id=msg.arbitration_id, data=data, is_extended_id=extended,
-                          is_fd=fd, bitrate_switch=brs, is_rx=is_rx, channel=0)
-        frame = Frame(t, msg.arbitration_id, data, is_rx, extended, fd, brs)
         with self._lock:
             if self._closed:
                 self.late_frames += 1
@@ -203,25 +371,41 @@ class Recorder(can.Listener):
                 self.backward_steps += 1
                 self.max_backward_s = max(self.max_backward_s, self._last_t - t)
             self._last_t = t
-            try:
-                self._writer.on_message_received(out)
-                self.frames += 1
-                self._pending.append(frame)
-                self._pending_msgs.append(out)
-                if len(self._pending) >= self._chunk:
+            self._t.append(t)
+            self._ids.append(msg.arbitration_id)
+            self._flags.append(flags)
+            self._data.append(data)
+            self.frames += 1
+            if len(self._data) >= self._chunk:
+                try:
                     self._hand_on()
-            except OSError as exc:
-                raise OutputError(f"{self.path}: cannot write the bus log: {exc.strerror or exc}") from exc
+                except OSError as exc:
+                    raise OutputError(f"{self.path}: cannot write the bus log: {exc.strerror or exc}") from exc
+
+    def _new_columns(self) -> None:
+        self._t, self._ids, self._flags, self._data = array("d"), array("I"), array("B"), []
+
+    def _write_asc(self) -> None:
+        """The ASC lines of the pending frames not written yet (under the lock)."""
+        n = len(self._data)
+        if n > self._in_asc:
+            k = self._in_asc
+            self._writer.write_frames(self._t[k:].tolist(), self._ids[k:].tolist(), self._flags[k:].tolist(),
+                                      self._data[k:])
+            self._in_asc = n
 
     def _hand_on(self) -> None:
-        """The pending frames to the BLF and MF4 writers and the sinks (under the lock)."""
-        chunk, msgs, self._pending, self._pending_msgs = self._pending, self._pending_msgs, [], []
-        if not chunk:
+        """The pending frames to the ASC log (what is not there yet), the BLF and MF4 writers and the sinks (under the lock)."""
+        if not self._data:
             return
+        self._write_asc()
+        chunk = FrameChunk(np.frombuffer(self._t, np.float64), np.frombuffer(self._ids, np.uint32),
+                           np.frombuffer(self._flags, np.uint8), self._data)
+        self._new_columns()  # the chunk keeps the old ones
+        self._in_asc = 0
         if self._blf is None:
             self._open_copies()
-        for msg in msgs:  # the messages the ASC writer was handed: the same frames, the same times
-            self._blf.on_message_received(msg)
+        self._blf.add_chunk(chunk)
         if self._mf4 is not None:
             try:
                 self._mf4.add(chunk)
@@ -229,14 +413,20 @@ class Recorder(can.Listener):
                 self.notes.append(f"{MF4_NAME} not written: {exc}")
                 self._mf4.close()
                 self._mf4 = None
-        self._last_frame_t = chunk[-1].t
-        for sink in self.sinks:
-            for f in chunk:
+        self._last_frame_t = float(chunk.t[-1])
+        frames = None
+        for sink, chunk_call in zip(self.sinks, self._chunk_calls):
+            if chunk_call is not None:
+                chunk_call(chunk)
+                continue
+            if frames is None:
+                frames = chunk.frames()
+            for f in frames:
                 sink(f)
 
     def _open_copies(self) -> None:
         self._blf_part = self.path.with_name(BLF_NAME + PART)
-        blf = can.BLFWriter(str(self._blf_part))
+        blf = _BLFWriter(str(self._blf_part))
         # frame offsets from t = 0 exactly, as in the ASC log (python-can subtracts this; it would
         # otherwise take the first frame's time cut to milliseconds)
         blf.start_timestamp = 0.0
@@ -250,6 +440,7 @@ class Recorder(can.Listener):
             if self._closed:
                 return
             try:
+                self._write_asc()
                 self._file.flush()
             except OSError as exc:
                 raise OutputError(f"{self.path}: cannot write the bus log: {exc.strerror or exc}") from exc
@@ -263,6 +454,7 @@ class Recorder(can.Listener):
                 return
             self._closed = True
             try:
+                self._write_asc()
                 self._writer.stop()
                 self.written.append(self.path)
                 self._hand_on()
@@ -284,6 +476,15 @@ class Recorder(can.Listener):
         path = self.path.with_name(BLF_NAME)
         self._blf_part.replace(path)
         self.written.append(path)
+
+
+def _chunk_call(sink):
+    """The chunk call of a sink that takes chunks: an object's ``add_chunk``, also for its bound
+    ``add`` (the accumulator's, as the orchestrator passes it); None for a Frame-by-Frame sink."""
+    owner = getattr(sink, "__self__", None)
+    if owner is not None and getattr(sink, "__name__", None) == "add" and hasattr(owner, "add_chunk"):
+        return owner.add_chunk
+    return getattr(sink, "add_chunk", None)
 
 
 @dataclass(frozen=True)
