@@ -133,6 +133,43 @@ class PlotData:
                     ts.append(t)
                     ys.append(y)
 
+    def add_samples(self, t: np.ndarray, curves: dict[str, np.ndarray]) -> None:
+        """Samples in time order (non-decreasing ``t``): per quantity its values at those times,
+        NaN where a sample does not carry it. The same as :meth:`add` on each sample in turn."""
+        if not t.size:
+            return
+        for q, ys in curves.items():
+            if q not in CURVE_SET:
+                continue
+            ok = ys == ys
+            qt, qy = t[ok], ys[ok]
+            if not qt.size:
+                continue
+            for w in self.open:  # a window takes the samples up to its end (it is closed at the next)
+                upto = int(np.searchsorted(qt, w.t1, side="right"))
+                ts, ys_ = w.curves[q]
+                ts.frombytes(qt[:upto].tobytes())
+                ys_.frombytes(qy[:upto].tobytes())
+            h = self.history[q]  # what add leaves: the samples within HISTORY_S of the last
+            cut = float(qt[-1]) - HISTORY_S
+            while h and h[0][0] < cut:
+                h.popleft()
+            new = int(np.searchsorted(qt, cut, side="left"))
+            h.extend(zip(qt[new:].tolist(), qy[new:].tolist()))
+        at = 0
+        while self.open:  # add closes the windows past their end at the first sample after the first one's
+            at += int(np.searchsorted(t[at:], self.open[0].t1, side="right"))
+            if at >= t.size:
+                break
+            self._close(float(t[at]))
+
+    def errors(self, t: np.ndarray, x: np.ndarray, x_ref: np.ndarray) -> None:
+        """True-position samples with the reference held at their instants: :meth:`error` on each."""
+        ok = x_ref == x_ref
+        add = self.tracking.add
+        for t_, e in zip(t[ok].tolist(), (x[ok] - x_ref[ok]).tolist()):
+            add(t_, e)
+
     def error(self, t: float, x: float, x_ref: float) -> None:
         """A true-position sample with the ECU's reference held at its instant."""
         if not math.isnan(x_ref):

@@ -28,6 +28,11 @@ CHUNK = 16384  #: samples buffered past the tracking window before they are redu
 EDGE_S = 1e-12  #: a sample this close before the request belongs to the shift (the indexes' tolerance)
 
 
+def _extend(arrays: tuple[array, ...], values: tuple[np.ndarray, ...]) -> None:
+    for a, v in zip(arrays, values):
+        a.frombytes(np.ascontiguousarray(v, dtype=np.float64).tobytes())
+
+
 @dataclass
 class ShiftRecord:
     """What the bench knows of one request."""
@@ -85,6 +90,33 @@ class ShiftWindow:
             self.pt.append(t)
             self.p2.append(p2)
             self.p2_ref.append(p2_ref)
+
+    def add_instants(self, positions: tuple[np.ndarray, ...], pressures: tuple[np.ndarray, ...]) -> None:
+        """The samples of whole instants in time order (non-decreasing): positions ``(t, x, x_ref,
+        instant)`` and pressures ``(t, p2, p2_ref, instant)``, ``instant`` numbering the instants. The
+        same as :meth:`add_position` on each of an instant's positions, then :meth:`add_pressure` on
+        each of its pressures, instant by instant: a reduction sees the pressures of the instants before its own."""
+        r = self.record
+        t, x, x_ref, k = positions
+        keep = (t >= r.t_request - EDGE_S) & (t <= r.t_until)
+        if not keep.all():
+            t, x, x_ref, k = t[keep], x[keep], x_ref[keep], k[keep]
+        pt, p2, p2_ref, pk = pressures
+        keep = (pt >= r.t_request - EDGE_S) & (pt <= min(self._t_window_end, r.t_until))
+        pt, p2, p2_ref, pk = pt[keep], p2[keep], p2_ref[keep], pk[keep]
+        while t.size:
+            # the sample at which add_position would reduce: the buffer full and past the window
+            at = max(CHUNK - len(self.t) - 1, int(np.searchsorted(t, self._t_window_end, side="right")))
+            if at >= t.size:
+                _extend((self.t, self.x, self.x_ref), (t, x, x_ref))
+                break
+            _extend((self.t, self.x, self.x_ref), (t[:at + 1], x[:at + 1], x_ref[:at + 1]))
+            before = int(np.searchsorted(pk, k[at], side="left"))  # the pressures of the instants before
+            _extend((self.pt, self.p2, self.p2_ref), (pt[:before], p2[:before], p2_ref[:before]))
+            pt, p2, p2_ref, pk = pt[before:], p2[before:], p2_ref[before:], pk[before:]
+            self._reduce(keep_last=True)
+            t, x, x_ref, k = t[at + 1:], x[at + 1:], x_ref[at + 1:], k[at + 1:]
+        _extend((self.pt, self.p2, self.p2_ref), (pt, p2, p2_ref))
 
     def close(self) -> None:
         """No more samples: reduce what is buffered."""

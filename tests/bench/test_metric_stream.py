@@ -89,3 +89,58 @@ def test_the_envelope_keeps_every_extreme_in_a_bounded_number_of_buckets():
     assert all(lo[b] <= v <= hi[b] for b, v in zip(k[::997], y[::997]))
     ts, ys = env.series()
     assert ts.size == ys.size == 2 * len(env.index)
+
+
+def _eventful_frames() -> list:
+    """The synthetic shift, plus what a run can bring: a second request, state and fault changes (some
+    without a bench name), unknown identifiers, a wrong length, frames a hair apart within an instant."""
+    from bench.recorder import Frame
+
+    status = syn.CODEC["ECU_STATUS"]
+    out = list(syn.frames())
+    out.append(syn._frame(0.9, "SHIFT_REQUEST", {"ShiftCommand": 1, "ShiftRequestId": 2, "ShiftTime": 0.3}))
+    for k, (t, state, fault) in enumerate([(0.05, 1, 0), (0.3005, 3, 5), (0.4005, 9, 5), (0.5005, 3, 200),
+                                           (0.6005, 2, 0), (0.6015, 2, 0)]):
+        out.append(syn._frame(t, "ECU_STATUS", {"EcuState": state, "FaultCode": fault, "StatusRequestId": 1,
+                                                "StatusCounter": k, "PositionRef": 1e-3, "PressureRef": 1e6,
+                                                "ValveSaturated": 0, "EcuFramesRejected": 0, "EcuValuesClipped": 0}))
+    out += [Frame(0.2, 0x7FF, b"\1\2", True), Frame(0.25, 0x1234567, bytes(12), True, True, True),
+            Frame(0.7, 0x7FF, b"", True), Frame(0.8, status.frame_id, bytes(7), True)]
+    hair = [Frame(f.t + 5e-13, f.arbitration_id, f.data, f.is_rx) for f in out if 0.5 < f.t < 0.52]
+    apart = [Frame(f.t + 3e-12, f.arbitration_id, f.data, f.is_rx) for f in out if 0.53 < f.t < 0.54]
+    return sorted(out + hair + apart, key=lambda f: f.t)
+
+
+def _everything(acc) -> str:
+    import json
+
+    from bench.metrics import results
+
+    figures = results(acc, bus_load={})
+    plots = acc.plot_data
+    curves = [(record.index, {q: (t.tolist(), y.tolist()) for q, (t, y) in c.items()}) for record, c in plots.shifts()]
+    env = plots.tracking
+    return json.dumps([figures, curves, env.origin, env.width, env.index, env.lo, env.hi], default=str)
+
+
+@pytest.mark.parametrize("size", [1, 3, 64, 4096])
+@pytest.mark.parametrize("steps_back", [False, True])
+def test_chunks_give_the_figures_and_plots_frame_by_frame_feeding_gives(monkeypatch, size, steps_back):
+    from bench.metrics import accumulator
+    from bench.recorder import FrameChunk
+
+    monkeypatch.setattr(shift_window, "CHUNK", 50)  # the windows reduced part-way, as in a long run
+    frames = _eventful_frames()
+    if steps_back:  # a clock stepped back (realtime): such a chunk is taken frame by frame
+        frames[700], frames[900] = frames[900], frames[700]
+    scenario = syn.scenario()
+    one = accumulator(scenario)
+    for f in frames:
+        one.add(f)
+    chunked = accumulator(scenario)
+    for k in range(0, len(frames), size):
+        chunked.add_chunk(FrameChunk.from_frames(frames[k:k + size]))
+    expected, got = _everything(one), _everything(chunked)
+    assert '"unmapped_values": {"ecu_state=9": 1, "fault_code=200": 2}' in expected
+    assert '"unknown_ids": {"0x7ff": 2, "0x1234567x": 1}' in expected and '"wrong_length": {"ECU_STATUS": 1}' in expected
+    assert got == expected
