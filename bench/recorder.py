@@ -85,11 +85,12 @@ class FrameChunk:
     """Frames as columns: times (s), identifiers, flags (:data:`RX`, :data:`EXTENDED`, :data:`FD`,
     :data:`BRS`) and payloads, in log order (what the recorder hands its copies and sinks)."""
 
-    __slots__ = ("t", "arbitration_id", "flags", "data", "_lengths")
+    __slots__ = ("t", "arbitration_id", "flags", "data", "_lengths", "_payloads")
 
     def __init__(self, t: np.ndarray, arbitration_id: np.ndarray, flags: np.ndarray, data: list[bytes]):
         self.t, self.arbitration_id, self.flags, self.data = t, arbitration_id, flags, data
         self._lengths = None
+        self._payloads: dict[int, np.ndarray] = {}
 
     @classmethod
     def from_frames(cls, frames) -> "FrameChunk":
@@ -117,9 +118,12 @@ class FrameChunk:
         return (self.flags & bit) != 0
 
     def payloads(self, width: int) -> np.ndarray:
-        """The payloads as rows of ``width`` bytes (zero-padded, longer ones cut)."""
-        joined = b"".join(d[:width].ljust(width, b"\0") for d in self.data)
-        return np.frombuffer(joined, np.uint8).reshape(len(self.data), width)
+        """The payloads as rows of ``width`` bytes (zero-padded, longer ones cut); made once per width."""
+        rows = self._payloads.get(width)
+        if rows is None:
+            joined = b"".join([d[:width].ljust(width, b"\0") for d in self.data])
+            rows = self._payloads[width] = np.frombuffer(joined, np.uint8).reshape(len(self.data), width)
+        return rows
 
     def frames(self) -> list[Frame]:
         """The chunk as :class:`Frame` objects."""
@@ -169,15 +173,18 @@ class _ASCWriter(can.ASCWriter):
         lines python-can's ``on_message_received`` writes for these data frames on channel
         :data:`CHANNEL`, byte for byte; each message's fixed part is python-can's, formatted once."""
         lines, fixed_parts, event = [], self._fixed_parts, self.FORMAT_EVENT
+        append, hexed, at = lines.append, b"".join(data).hex(" ").upper(), 0  # byte k at 3k
         last_t, stamp = None, ""
         for t_, i, f, d in zip(t, arbitration_id, flags, data):
             if t_ != last_t or not t_:  # the time's text once per instant (0.0 == -0.0 but prints apart)
                 last_t, stamp = t_, event.format(timestamp=t_, message="")[:-1]
-            key = (i, f, len(d))
-            fixed = fixed_parts.get(key)
+            n = len(d)
+            fixed = fixed_parts.get((i, f, n))
             if fixed is None:
-                fixed = fixed_parts[key] = self._fixed(i, f, len(d))
-            lines.append(f"{stamp}{fixed[0]}{d.hex(' ').upper()}{fixed[1]}")
+                fixed = fixed_parts[(i, f, n)] = self._fixed(i, f, n)
+            end = at + 3 * n
+            append(f"{stamp}{fixed[0]}{hexed[at:end - 1] if n else ''}{fixed[1]}")  # the payload's hex(" ").upper()
+            at = end
         self.file.write("".join(lines))
 
     def _fixed(self, arbitration_id: int, flags: int, length: int) -> tuple[str, str]:
@@ -234,10 +241,8 @@ class _BLFWriter(can.BLFWriter):
         self.stop_timestamp = float(chunk.t[-1])
 
     def _objects(self, chunk: FrameChunk, dtype: np.dtype, obj_type: int, rows, width: int) -> np.ndarray:
-        t, ids, flags = chunk.t[rows], chunk.arbitration_id[rows], chunk.flags[rows]
-        data = [chunk.data[r] for r in np.arange(len(chunk))[rows].tolist()]
-        lengths = np.fromiter(map(len, data), np.uint8, len(data))
-        out = np.zeros(len(data), dtype)
+        t, ids, flags, lengths = chunk.t[rows], chunk.arbitration_id[rows], chunk.flags[rows], chunk.lengths[rows]
+        out = np.zeros(lengths.size, dtype)
         out["signature"] = b"LOBJ"
         out["header_size"] = 32
         out["header_version"] = 1
@@ -249,8 +254,7 @@ class _BLFWriter(can.BLFWriter):
         out["channel"] = CHANNEL + 1
         out["flags"] = np.where(flags & RX, 0, BLF_DIR)
         out["arbitration_id"] = ids | np.where(flags & EXTENDED, CAN_MSG_EXT, 0).astype(np.uint32)
-        joined = b"".join(d[:width].ljust(width, b"\0") for d in data)
-        out["data"] = np.frombuffer(joined, np.uint8).reshape(len(data), width)
+        out["data"] = chunk.payloads(width)[rows]
         if obj_type == CAN_MESSAGE:
             out["dlc"] = lengths
         else:
