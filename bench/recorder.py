@@ -35,6 +35,7 @@ import re
 import threading
 import time
 from array import array
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -217,7 +218,16 @@ class _PayloadMark(bytearray):
 class _BLFWriter(can.BLFWriter):
     """python-can's BLF writer fed a chunk at a time: the chunk's objects made in one numpy pass,
     byte for byte the ones its ``on_message_received`` makes (CAN_MESSAGE, CAN_FD_MESSAGE, channel
-    :data:`CHANNEL` + 1, times in ns from ``start_timestamp``), then cut into its containers."""
+    :data:`CHANNEL` + 1, times in ns from ``start_timestamp``), then cut into its containers.
+
+    With ``background``, the containers are cut, compressed and written by one worker thread (zlib
+    and the writes release the GIL: about 1 us a frame off the caller's thread), a chunk at a time
+    in order; the next chunk and :meth:`stop` wait for the one before (and raise its error)."""
+
+    def __init__(self, file, background: bool = False):
+        super().__init__(file)
+        self._worker = ThreadPoolExecutor(1, thread_name_prefix="blf") if background else None
+        self._in_flight: Future | None = None
 
     def add_chunk(self, chunk: FrameChunk) -> None:
         fd = chunk.flag(FD)
@@ -229,16 +239,36 @@ class _BLFWriter(can.BLFWriter):
             rows = np.flatnonzero(~fd), np.flatnonzero(fd)
             classic = self._objects(chunk, _BLF_CLASSIC, CAN_MESSAGE, rows[0], 8)
             fds = self._objects(chunk, _BLF_FD, CAN_FD_MESSAGE, rows[1], 64)
-            parts, at = [], {}
+            at = {}
             at.update((r, classic[k].tobytes()) for k, r in enumerate(rows[0].tolist()))
             at.update((r, fds[k].tobytes()) for k, r in enumerate(rows[1].tolist()))
             blob = b"".join(at[r] for r in range(len(chunk)))
+        self.stop_timestamp = float(chunk.t[-1])
+        if self._worker is None:
+            self._add_objects(blob, len(chunk))
+        else:
+            self._wait()
+            self._in_flight = self._worker.submit(self._add_objects, blob, len(chunk))
+
+    def _add_objects(self, blob: bytes, count: int) -> None:
         self._buffer.append(blob)
         self._buffer_size += len(blob)
-        self.object_count += len(chunk)
+        self.object_count += count
         while self._buffer_size >= self.max_container_size:
             self._flush()  # python-can's own: one container of max_container_size, the rest kept
-        self.stop_timestamp = float(chunk.t[-1])
+
+    def _wait(self) -> None:
+        in_flight, self._in_flight = self._in_flight, None
+        if in_flight is not None:
+            in_flight.result()
+
+    def stop(self) -> None:
+        try:
+            self._wait()
+        finally:
+            if self._worker is not None:
+                self._worker.shutdown()
+        super().stop()
 
     def _objects(self, chunk: FrameChunk, dtype: np.dtype, obj_type: int, rows, width: int) -> np.ndarray:
         t, ids, flags, lengths = chunk.t[rows], chunk.arbitration_id[rows], chunk.flags[rows], chunk.lengths[rows]
@@ -430,7 +460,7 @@ class Recorder(can.Listener):
 
     def _open_copies(self) -> None:
         self._blf_part = self.path.with_name(BLF_NAME + PART)
-        blf = _BLFWriter(str(self._blf_part))
+        blf = _BLFWriter(str(self._blf_part), background=self.lockstep)
         # frame offsets from t = 0 exactly, as in the ASC log (python-can subtracts this; it would
         # otherwise take the first frame's time cut to milliseconds)
         blf.start_timestamp = 0.0
