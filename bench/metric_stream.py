@@ -1,8 +1,10 @@
 """The run's figures computed frame by frame, in memory that does not grow with the run.
 
-:class:`RunAccumulator` is fed every frame of a run in time order (:meth:`RunAccumulator.add`):
-the recorder feeds it while the run goes, ``clutch-bench report`` feeds it the frames of a log,
-so the live and rebuilt figures come from one implementation. What it keeps is bounded:
+:class:`RunAccumulator` is fed every frame of a run in time order (:meth:`RunAccumulator.add`),
+or a chunk of them as columns (:meth:`RunAccumulator.add_chunk`, the same figures, the work done
+per message and per quantity over the chunk with numpy): the recorder feeds it chunks while the run
+goes, ``clutch-bench report`` feeds it the frames of a log, so the live and rebuilt figures come
+from one implementation. What it keeps is bounded:
 
 - per periodic message a few numbers (count, first and last time, cycle mean/variance by
   Welford's update, min/max, timeouts) and its E2E receiver;

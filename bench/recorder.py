@@ -320,7 +320,9 @@ class Recorder(can.Listener):
         lockstep: the run's frames carry virtual time (seconds from 0), not wall time.
         log_epoch: the absolute time written as the logs' start instead of the real start time
             (bit-identical files between runs); None: the real start time.
-        sinks: callables handed every logged :class:`Frame`, in order (after it is in the log).
+        sinks: callables handed every logged :class:`Frame`, in order (after it is in the log), or
+            objects with ``add_chunk`` (also a bound ``add`` of one: the run's accumulator), handed
+            each :class:`FrameChunk`.
         fd: the bus carries CAN FD frames (the MF4 records are 64 bytes wide, else 8).
     """
 
