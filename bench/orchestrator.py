@@ -217,7 +217,7 @@ class Orchestrator:
             self.accumulator = accumulator(self.scenario)  # the figures, frame by frame as they are logged
             recorder = self.recorder = Recorder(self.run_dir, lockstep=self.clock == "lockstep",
                                                 log_epoch=self.options.log_epoch,
-                                                sinks=(self.accumulator.add, *self.options.frame_sinks),
+                                                sinks=(self.accumulator, *self.options.frame_sinks),
                                                 fd=any(m.is_fd for m in self.scenario.mapping.catalogue.messages),
                                                 mf4_process=self.options.mf4_process)
             self.host.probe(lambda settings: open_bus(settings))  # the bench's own trouble with the bus is told as such, before any node starts

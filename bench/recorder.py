@@ -322,8 +322,7 @@ class Recorder(can.Listener):
         log_epoch: the absolute time written as the logs' start instead of the real start time
             (bit-identical files between runs); None: the real start time.
         sinks: callables handed every logged :class:`Frame`, in order (after it is in the log), or
-            objects with ``add_chunk`` (also a bound ``add`` of one: the run's accumulator), handed
-            each :class:`FrameChunk`.
+            objects with ``add_chunk`` (the run's accumulator), handed each :class:`FrameChunk`.
         fd: the bus carries CAN FD frames (the MF4 records are 64 bytes wide, else 8).
         mf4_process: write ``bus.mf4`` in a child process if asammdf is not loaded in this one
             (:func:`bench.mf4_process.open_mf4_writer`).
@@ -522,11 +521,7 @@ class Recorder(can.Listener):
 
 
 def _chunk_call(sink):
-    """The chunk call of a sink that takes chunks: an object's ``add_chunk``, also for its bound
-    ``add`` (the accumulator's, as the orchestrator passes it); None for a Frame-by-Frame sink."""
-    owner = getattr(sink, "__self__", None)
-    if owner is not None and getattr(sink, "__name__", None) == "add" and hasattr(owner, "add_chunk"):
-        return owner.add_chunk
+    """The chunk call of a sink that takes chunks (an object's ``add_chunk``); None for a callable handed Frame by Frame."""
     return getattr(sink, "add_chunk", None)
 
 
