@@ -66,6 +66,18 @@ def bench_taker(bench, recorder) -> Callable:
             if msg.is_rx:
                 handle(msg, arrival_ns, int(msg.timestamp * 1e9))
 
+        def take_all(frames, stamp_s: float, stamp_ns: int) -> None:  # the lockstep scheduler's batch form
+            stamp_frame_ns = int(stamp_s * 1e9)
+            for msg in frames:
+                record(msg)
+                if msg.is_rx:
+                    ts = msg.timestamp
+                    if ts == stamp_s:
+                        handle(msg, stamp_ns, stamp_frame_ns)
+                    else:
+                        handle(msg, int(round(ts * 1e9)), int(ts * 1e9))
+
+        take.take_all = take_all
         return take
     own = own_keys(bench)
 

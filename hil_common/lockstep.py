@@ -36,7 +36,7 @@ import can
 
 from hil_common.clock import SYNC_MESSAGE, ack_message, ack_signals
 from hil_common.codec import Codec
-from hil_common.embedded_bus import EmbeddedBus
+from hil_common.embedded_bus import channel_of
 from hil_common.errors import BenchError, NodeFailure, RunInterrupted, must_be
 from hil_common.node import NodeABC
 from hil_common.phases import Phase, PhaseSchedule
@@ -47,7 +47,10 @@ POLL_S = 0.05  #: longest single wait on the bus, so the stop event and liveness
 
 #: ``liveness(node, waiting_since)``: None while the node is alive, else why it is not.
 Liveness = Callable[[str, float], "str | None"]
-#: a bus handle, what takes its frames (``take(frame, arrival_ns)``) and whose they are (for a crash)
+#: a bus handle, what takes its frames (``take(frame, arrival_ns)``) and whose they are (for a crash).
+#: A taker may also carry ``take.take_all(frames, stamp_s, stamp_ns)``: a batch of an embedded handle's
+#: frames in one call, a frame stamped ``stamp_s`` (the tick's time) arriving at ``stamp_ns``, any
+#: other at its own stamp (what ``take`` one by one would be given, without a call per frame).
 Receiver = tuple[can.BusABC, Callable[[can.Message, int], None], str]
 
 
@@ -207,17 +210,31 @@ class LockstepScheduler:
                         for phase, names in schedule.phases]
         receivers = list(receivers) if receivers is not None else [
             (n.bus, node_taker(n), n.NAME) for n in self.hosted.values()]
-        #: (handle, taker, whose, an embedded handle: its queue is taken in one call)
-        self._receivers = [(bus, take, name, isinstance(bus, EmbeddedBus)) for bus, take, name in receivers]
+        #: (handle, taker, its batch taker or None, the handle's embedded channel or None, whose)
+        self._receivers = [self._receiver(bus, take, name) for bus, take, name in receivers]
+        #: every handle on the channel and every sender on this thread (all nodes hosted): a delivery
+        #: with nothing sent since the last one has nothing to hand on (see :meth:`deliver`)
+        self._counted = channel is not None and master is None and all(r[3] is channel for r in self._receivers)
+        self._sent_before = -1  #: the channel's frames_sent when the last delivery began
         self.now_ns = 0
+        self._stamp_s, self._stamp_ns = 0.0, 0  #: the stamp of the tick's frames, and as integer ns
         self.started = False
+
+    def _receiver(self, bus, take, name: str) -> tuple:
+        chan = channel_of(bus)
+        take_all = getattr(take, "take_all", None) if chan is not None and self._stamped else None
+        return bus, take, take_all, chan, name
 
     def tick(self, tick: int) -> None:
         """Run every phase of ``tick`` (the first call must be tick 0: the nodes start then)."""
         now = self.now_ns = tick * self.tick_ns
-        if self.channel is not None:
-            self.channel.set_time(now * 1e-9)
-            self.channel.advance_to(now * 1e-9)
+        stamp = self._stamp_s = now * 1e-9
+        self._stamp_ns = int(round(stamp * 1e9))
+        chan = self.channel
+        if chan is not None:
+            chan.set_time(stamp)
+            if chan.wire is not None or chan.faults is not None:
+                chan.advance_to(stamp)
         if not self.started:
             for node in self.hosted.values():
                 node.start(now)
@@ -236,11 +253,31 @@ class LockstepScheduler:
         self.deliver()
 
     def deliver(self) -> None:
-        """Hand every hosted handle's queued frames to what takes them (an embedded handle's all at once)."""
-        now, stamped = self.now_ns, self._stamped
-        for bus, take, name, embedded in self._receivers:
+        """Hand every hosted handle's queued frames to what takes them (an embedded handle's all at once).
+
+        On the embedded bus with every sender on this thread, a frame is queued only by a send (which
+        the channel counts) or by the wire model or bus faults (which deliver on their own time): when
+        neither is in use and nothing was sent since the last delivery began, every queue is empty.
+        """
+        chan = self.channel
+        if self._counted and chan.wire is None and chan.faults is None:
+            sent = chan.frames_sent
+            if sent == self._sent_before:
+                return
+            self._sent_before = sent
+        now, stamped, stamp_s, stamp_ns = self.now_ns, self._stamped, self._stamp_s, self._stamp_ns
+        for bus, take, take_all, chan, name in self._receivers:
             try:
-                if embedded:
+                if take_all is not None:
+                    sent = chan.frames_sent
+                    frames = bus.take_pending()
+                    while frames:
+                        take_all(frames, stamp_s, stamp_ns)
+                        if chan.frames_sent == sent:
+                            break  # no taker sent a frame in reply: nothing more is queued
+                        sent = chan.frames_sent
+                        frames = bus.take_pending()
+                elif chan is not None:
                     while frames := bus.take_pending():  # a frame a taker sends in reply is taken too
                         for msg in frames:
                             take(msg, int(round(msg.timestamp * 1e9)) if stamped else now)
@@ -264,6 +301,42 @@ class LockstepScheduler:
 
 
 def node_taker(node: NodeABC) -> Callable[[can.Message, int], None]:
-    """A node's frames to its :meth:`~hil_common.node.NodeABC.handle_frame`, arriving when they are stamped."""
+    """A node's frames to its :meth:`~hil_common.node.NodeABC.handle_frame`, arriving when they are stamped.
+
+    Its batch form (``take_all``, see :data:`Receiver`) passes over the frames of messages of the
+    catalogues the node does not consume (:func:`passed_over`): they cost the node a call that does
+    nothing with them.
+    """
     handle = node.handle_frame
-    return lambda msg, arrival_ns: handle(msg, arrival_ns, arrival_ns)
+    skip = passed_over(node)
+
+    def take(msg: can.Message, arrival_ns: int) -> None:
+        handle(msg, arrival_ns, arrival_ns)
+
+    def take_all(frames, stamp_s: float, stamp_ns: int) -> None:
+        for msg in frames:
+            fid = msg.arbitration_id
+            if (fid | _EXTENDED if msg.is_extended_id else fid) in skip and not (msg.is_error_frame or
+                                                                                msg.is_remote_frame):
+                continue
+            ts = msg.timestamp
+            arrival = stamp_ns if ts == stamp_s else int(round(ts * 1e9))
+            handle(msg, arrival, arrival)
+
+    take.take_all = take_all
+    return take
+
+
+def passed_over(node: NodeABC) -> frozenset[int]:
+    """The frame keys (identifier, bit 31 set for an extended one) on which the node's
+    :meth:`~hil_common.node.NodeABC.handle_frame` does nothing: data frames of messages of either
+    catalogue it does not consume (another node's traffic: neither used nor counted as unknown).
+    Empty for a node with a handle_frame of its own."""
+    if type(node).handle_frame is not NodeABC.handle_frame:
+        return frozenset()
+    known = set(node.mapping.catalogue.by_key()) | {(m.frame_id, bool(m.is_extended_frame))
+                                                    for m in node.codec.db.messages}
+    return frozenset(fid | _EXTENDED if ext else fid for fid, ext in known - set(node.rx_keys()))
+
+
+_EXTENDED = 1 << 31  #: a frame key's bit for an extended identifier (as hil_common.node's dispatch keys)
