@@ -25,6 +25,9 @@ from hil_common.quantities import REQUEST
 from hil_common.shift import COMMAND_OF_KIND
 
 TRACE_POINTS = 400
+#: the quantities the live view shows (BenchNode._on_message)
+SHOWN = frozenset({"ecu_state", "fault_code", "position_ref", "pressure_ref", "line_pressure", "true_chamber_pressure",
+                   "true_coil_current", "true_position"})
 #: live trace key -> the quantity it follows (x and p2 are the plant's truth, x* and p2* the ECU's status)
 TRACE_QUANTITIES = {"x": "true_position", "x_ref": "position_ref", "p2": "true_chamber_pressure",
                     "p2_ref": "pressure_ref"}
@@ -70,7 +73,9 @@ class BenchNode(NodeABC):
             if name in self.monitors:
                 self.monitors[name].period_ns = None if period is None else round(period * 1e9)
         self.scenario = scenario
-        self._mapped_rx = frozenset(name for name, entry in self.rx.items() if entry.mapped)
+        #: the mapped messages that carry something the live view shows
+        self._shown = frozenset(name for name, entry in self.rx.items() if entry.mapped
+                                and SHOWN.intersection(self.mapping.messages[name].quantities))
         self.request_message = self.mapping.binding("shift_command").message
         self.events = self._schedule(scenario)
         self.lock = threading.Lock()
@@ -81,6 +86,9 @@ class BenchNode(NodeABC):
                              p2_ref=0.0 if available("pressure_ref") else None)
         keys = ["t"] + [k for k, q in TRACE_QUANTITIES.items() if available(q)]
         self.view.trace = {k: collections.deque(maxlen=TRACE_POINTS) for k in keys}
+        self._trace_t = self.view.trace["t"]
+        #: (points, the view's field they follow: a trace key is the field's name)
+        self._traced = tuple((self.view.trace[k], k) for k in keys[1:])
 
     def _schedule(self, scenario: Scenario) -> list[_Event]:
         events, order = [], 0
@@ -109,17 +117,21 @@ class BenchNode(NodeABC):
                 with self.lock:
                     self.view.shift_index += 1
                     self.view.phase = event.label
-        with self.lock:
+        self.lock.acquire()  # (not `with`: once a tick, see _on_message)
+        try:
             self.view.t = t
+        finally:
+            self.lock.release()
 
     def _compose(self, name: str, now_ns: int):
         return None
 
     def _on_message(self, name: str, values: dict[str, float], now_ns: int) -> None:
-        if name not in self._mapped_rx:
-            return  # the bench's own messages: counted by their monitors
-        view = self.view
-        with self.lock:
+        if name not in self._shown:
+            return  # nothing the live view shows (the bench's own messages, the sensors, the command): counted by the monitors
+        view, lock = self.view, self.lock
+        lock.acquire()  # (acquire and release: half the cost of `with`, and this runs for most frames)
+        try:
             if "ecu_state" in values:
                 view.ecu_state = int(values["ecu_state"])
             if "fault_code" in values:
@@ -136,11 +148,11 @@ class BenchNode(NodeABC):
                 view.current = values["true_coil_current"]
             if "true_position" in values:
                 view.x = values["true_position"]
-                tr = view.trace
-                tr["t"].append(now_ns * 1e-9)
-                for key, value in (("x", view.x), ("x_ref", view.x_ref), ("p2", view.p2), ("p2_ref", view.p2_ref)):
-                    if key in tr:
-                        tr[key].append(value)
+                self._trace_t.append(now_ns * 1e-9)
+                for points, attr in self._traced:
+                    points.append(getattr(view, attr))
+        finally:
+            lock.release()
 
     def _on_timeout(self, name: str, now_ns: int) -> None:
         pass  # counted by the monitor; the verdict counts timeouts from the log

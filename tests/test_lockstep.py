@@ -347,3 +347,92 @@ def test_one_realtime_loop_steps_every_node_in_phase_order():
     finally:
         for b in buses:
             b.shutdown()
+
+
+# -- delivery to hosted nodes ------------------------------------------------------------------
+def _frame(name: str, data: bytes | None = None, **flags) -> can.Message:
+    message = CODEC[name]
+    return can.Message(arbitration_id=message.frame_id, data=bytes(message.length) if data is None else data,
+                       is_extended_id=False, **flags)
+
+
+def test_a_hosted_node_passes_over_only_frames_its_handle_frame_does_nothing_with():
+    from bench import scenario as scenarios
+    from bench.node_host import build_ecu_node, build_plant_node
+    from hil_common.lockstep import passed_over
+
+    scenario = scenarios.load("demo")
+    for node in (build_plant_node(None, scenario, scenario.lockstep_tick_s), build_ecu_node(None, scenario)):
+        skip = passed_over(node)
+        consumed = {fid for fid, _ in node.rx_keys()}
+        assert skip and not skip & consumed, node.NAME
+        node.start(0)
+        before = (node.rx_stats.as_dict(), {n: m.snapshot() for n, m in node.monitors.items()})
+        for fid in skip:  # exactly what handle_frame would do with them: nothing at all
+            node.handle_frame(can.Message(arbitration_id=fid, data=bytes(8), is_extended_id=False), 0, 0)
+        assert (node.rx_stats.as_dict(), {n: m.snapshot() for n, m in node.monitors.items()}) == before, node.NAME
+
+
+def test_batch_delivery_counts_what_frame_by_frame_delivery_counts():
+    """Unknown identifiers, error and remote frames of a passed-over message, wrong lengths: all still counted."""
+    settings = embedded_settings(f"test-{uuid.uuid4().hex}")
+    bus = open_bus(settings)
+    try:
+        ecu = ToyEcu(bus)
+        take = node_taker(ecu)
+        frames = [can.Message(arbitration_id=0x7AB, data=b"12", is_extended_id=False),
+                  can.Message(arbitration_id=0x7AB, data=b"12", is_extended_id=True),
+                  _frame("PLANT_TRUTH_1", is_error_frame=True), _frame("PLANT_TRUTH_1", is_remote_frame=True),
+                  _frame("PLANT_TRUTH_1"), _frame("SENSOR_FRAME", b"12")]
+        take.take_all(frames, 0.0, 0)
+        assert dict(ecu.rx_stats.unknown_ids) == {"0x7ab": 1, "0x7abx": 1, hex(CODEC["PLANT_TRUTH_1"].frame_id): 2}
+        assert ecu.rx_stats.decode_errors["SENSOR_FRAME"] == 1
+    finally:
+        bus.shutdown()
+
+
+class _Echo(NodeABC):
+    """Answers every PLANT_TRUTH_1 it is handed with a PLANT_STATUS, from handle_frame (its own)."""
+
+    NAME = "PLANT"
+    PHASE = Phase.SENSE
+
+    def __init__(self, bus):
+        super().__init__(bus)
+        self.seen = []
+
+    def handle_frame(self, msg, arrival_ns, frame_ts_ns):
+        self.seen.append((msg.arbitration_id, arrival_ns))
+        if msg.arbitration_id == CODEC["PLANT_TRUTH_1"].frame_id:
+            self.bus.send(_frame("PLANT_STATUS"))
+
+    def _tick(self, now_ns):
+        pass
+
+    def _compose(self, name, now_ns):
+        return None
+
+    def _on_message(self, name, values, now_ns):
+        pass
+
+
+def test_frames_sent_between_ticks_and_replies_sent_while_delivering_are_delivered():
+    settings = embedded_settings(f"test-{uuid.uuid4().hex}")
+    outside, logged = open_bus(settings), open_bus(settings)
+    echo = _Echo(open_bus(settings))
+    log = []
+    try:
+        sched = LockstepScheduler(1e-3, PhaseSchedule.of_nodes([echo]), [echo], channel=channel_of(outside),
+                                  receivers=[(logged, _taker(log), "LOG"), (echo.bus, node_taker(echo), "PLANT")])
+        sched.tick(0)
+        assert log == [] and echo.seen == []  # nothing was sent: nothing to deliver
+        outside.send(_frame("PLANT_TRUTH_1"))  # between ticks, from this thread
+        sched.tick(1)
+        truth, status = CODEC["PLANT_TRUTH_1"].frame_id, CODEC["PLANT_STATUS"].frame_id
+        assert echo.seen == [(truth, 0)]  # its own handle_frame, handed every frame; stamped before tick 1's time
+        assert [fid for fid, _ in log] == [truth, status]  # the reply reached the log in the same tick
+        sched.tick(2)
+        assert len(log) == 2 and len(echo.seen) == 1
+    finally:
+        for b in (outside, logged, echo.bus):
+            b.shutdown()
