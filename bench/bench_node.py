@@ -117,11 +117,7 @@ class BenchNode(NodeABC):
                 with self.lock:
                     self.view.shift_index += 1
                     self.view.phase = event.label
-        self.lock.acquire()  # (not `with`: once a tick, see _on_message)
-        try:
-            self.view.t = t
-        finally:
-            self.lock.release()
+        self.view.t = t  # one store, atomic: no lock (the lock keeps a frame's several fields together)
 
     def _compose(self, name: str, now_ns: int):
         return None

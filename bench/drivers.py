@@ -17,6 +17,7 @@ frame, the bench's own included) and the bench node (the frames it receives).
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import threading
@@ -152,15 +153,23 @@ class LockstepDriver:
             self.faults = install_bus_faults(channel, run.scenario.bus_faults, tick_s=run.tick_s)
         ticks = int(math.ceil(run.scenario.duration / run.tick_s - 1e-9)) + 1
         recorder.start_clock()
+        stopped, pace, run_tick = run.stop_event.is_set, options.pace, sched.tick
+        # The heap built so far (numpy, numba, cantools, the run's nodes) out of the collector's scans while
+        # the loop runs: a full collection of it in the loop cost ~110 ms of CPU (a run in three had one)
+        # and every young collection a few times more. The collector stays on for what the loop allocates.
+        # A caller that froze the heap itself keeps its own arrangement (nothing is frozen or thawed here).
+        freeze = gc.get_freeze_count() == 0
+        if freeze:
+            gc.freeze()
         wall0, cpu0 = time.monotonic(), time.thread_time()
         tick = 0
         try:
             for tick in range(ticks):
-                if run.stop_event.is_set():
+                if stopped():
                     raise RunInterrupted(f"stopped at lockstep tick {tick} (t = {tick * sched.tick_ns * 1e-9:.6f} s)")
-                if options.pace:
-                    run.stop_event.wait(max(0.0, wall0 + tick * sched.tick_ns * 1e-9 / options.pace - time.monotonic()))
-                sched.tick(tick)
+                if pace:
+                    run.stop_event.wait(max(0.0, wall0 + tick * sched.tick_ns * 1e-9 / pace - time.monotonic()))
+                run_tick(tick)
                 if tick % FLUSH_TICKS == 0:  # as the realtime loop does, every 50 ms at real time
                     recorder.flush()
                     host.check()
@@ -168,6 +177,8 @@ class LockstepDriver:
         finally:
             self.loop_figures = {"wall_s": time.monotonic() - wall0, "cpu_s": time.thread_time() - cpu0,
                                  "ticks": tick + 1}
+            if freeze:
+                gc.unfreeze()
             # the run's own outcome matters more than a failed goodbye
             self.stop_sent = run.bounded("the lockstep STOP", sched.stop) is None
         run.progress()

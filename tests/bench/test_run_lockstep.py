@@ -162,3 +162,36 @@ def test_pacing_does_not_change_the_results(tmp_path, lockstep_run):
     paced = Orchestrator(_scenario(), embedded_settings(), RunOptions(logs_dir=tmp_path, pace=50.0,
                                                                      log_epoch=EPOCH)).run()
     assert (paced.run_dir / "bus.asc").read_bytes() == (lockstep_run.run_dir / "bus.asc").read_bytes()
+
+
+def test_the_tick_loop_leaves_the_garbage_collector_as_it_found_it(tmp_path, monkeypatch):
+    """The loop freezes the heap built before it (and only then): thawed after, a caller's own freeze untouched."""
+    import gc
+
+    from bench.drivers import LockstepDriver
+
+    seen = []
+    tick = LockstepDriver.execute
+
+    def execute(self):
+        orig = self.run.bench.step
+
+        def step(now_ns):
+            if now_ns == 0:
+                seen.append(gc.get_freeze_count())
+            orig(now_ns)
+        self.run.bench.step = step
+        tick(self)
+    monkeypatch.setattr(LockstepDriver, "execute", execute)
+    scenario = _scenario(lead_in=0.01, shift=[{"command": "open", "T": 0.05, "dwell": 0.01}])
+    assert gc.get_freeze_count() == 0 and gc.isenabled()
+    _run(tmp_path / "thawed", scenario)
+    assert seen[0] > 0 and gc.get_freeze_count() == 0 and gc.isenabled()  # frozen in the loop only
+    gc.freeze()
+    try:
+        mine = gc.get_freeze_count()
+        _run(tmp_path / "frozen", scenario)
+        # neither frozen further (the run's set-up would have joined) nor thawed (a few of the frozen freed)
+        assert 0 < seen[1] <= mine and 0 < gc.get_freeze_count() <= mine
+    finally:
+        gc.unfreeze()
