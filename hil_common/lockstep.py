@@ -28,6 +28,7 @@ at tick instants, so they see it at their next step; its delay is recorded exact
 
 from __future__ import annotations
 
+import inspect
 import threading
 import time
 from typing import Callable, Iterable
@@ -331,8 +332,9 @@ def passed_over(node: NodeABC) -> frozenset[int]:
     """The frame keys (identifier, bit 31 set for an extended one) on which the node's
     :meth:`~hil_common.node.NodeABC.handle_frame` does nothing: data frames of messages of either
     catalogue it does not consume (another node's traffic: neither used nor counted as unknown).
-    Empty for a node with a handle_frame of its own."""
-    if type(node).handle_frame is not NodeABC.handle_frame:
+    Empty for a node with a handle_frame of its own (a wrapper of NodeABC's made with
+    ``functools.wraps``, a benchmark's timer, is not one)."""
+    if inspect.unwrap(type(node).handle_frame) is not NodeABC.handle_frame:
         return frozenset()
     known = set(node.mapping.catalogue.by_key()) | {(m.frame_id, bool(m.is_extended_frame))
                                                     for m in node.codec.db.messages}
