@@ -38,9 +38,11 @@ from hil_common.wire import WireModel
 
 log = logging.getLogger(__name__)
 
-#: lockstep: every this many ticks the log is flushed, node processes checked, progress shown (a
-#: flush is a system call: once per tick it cost more than the plant's model)
+#: lockstep: every this many ticks node processes are checked, progress shown, and the log flushed
+#: when FLUSH_PERIOD_S of wall time passed since its last flush (a flush is a system call: once per
+#: tick it cost more than the plant's model; every 50 ticks, a loop at 20x real time would flush every 2.5 ms)
 FLUSH_TICKS = 50
+FLUSH_PERIOD_S = 0.05  #: as the realtime loop flushes (its "flush log" task): at most this much wall time unflushed
 BENCH_PERIOD_S = 1e-3  #: the bench node's step period in realtime (its events are on a 1 ms grid)
 #: the ACT phase's offset after the SENSE deadlines, as a fraction of the shortest node period: the
 #: ECU samples 250 us after the plant's 1 ms deadline, once the plant and bench have done their work
@@ -162,7 +164,7 @@ class LockstepDriver:
         if freeze:
             gc.freeze()
         wall0, cpu0 = time.monotonic(), time.thread_time()
-        tick = 0
+        tick, flushed = 0, -math.inf
         try:
             for tick in range(ticks):
                 if stopped():
@@ -170,8 +172,10 @@ class LockstepDriver:
                 if pace:
                     run.stop_event.wait(max(0.0, wall0 + tick * sched.tick_ns * 1e-9 / pace - time.monotonic()))
                 run_tick(tick)
-                if tick % FLUSH_TICKS == 0:  # as the realtime loop does, every 50 ms at real time
-                    recorder.flush()
+                if tick % FLUSH_TICKS == 0:
+                    if time.monotonic() - flushed >= FLUSH_PERIOD_S:
+                        recorder.flush()
+                        flushed = time.monotonic()
                     host.check()
                     run.progress()
         finally:
