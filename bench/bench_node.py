@@ -123,8 +123,8 @@ class BenchNode(NodeABC):
         return None
 
     def _on_message(self, name: str, values: dict[str, float], now_ns: int) -> None:
-        if name not in self._shown:
-            return  # nothing the live view shows (the bench's own messages, the sensors, the command): counted by the monitors
+        if name not in self._shown:  # nothing the live view shows (the bench's own messages, the sensors,
+            return  # the command): counted by the monitors
         view, lock = self.view, self.lock
         lock.acquire()  # (acquire and release: half the cost of `with`, and this runs for most frames)
         try:

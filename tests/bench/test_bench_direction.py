@@ -73,8 +73,8 @@ def test_on_the_embedded_bus_a_batch_is_taken_as_its_frames_one_by_one():
         channel = buses[0]._chan
         for k, stamp in enumerate((0.001, 0.001, 0.0015, 0.002)):  # the tick's stamp and one off it (a wire delay)
             channel.set_time(stamp)
-            sender.send(can.Message(arbitration_id=truth.frame_id, data=truth.encode({**values, "TruePosition": k * 1e-3}),
-                                    is_extended_id=False))
+            data = truth.encode({**values, "TruePosition": k * 1e-3})
+            sender.send(can.Message(arbitration_id=truth.frame_id, data=data, is_extended_id=False))
         for bus in buses:  # each bench's own frame (logged as sent, not handled) and the other's (received)
             bus.send(can.Message(arbitration_id=CODEC["SHIFT_REQUEST"].frame_id, data=bytes(4), is_extended_id=False))
         for bench, take in benches[:1]:
