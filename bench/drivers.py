@@ -17,6 +17,7 @@ frame, the bench's own included) and the bench node (the frames it receives).
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import threading
@@ -37,9 +38,11 @@ from hil_common.wire import WireModel
 
 log = logging.getLogger(__name__)
 
-#: lockstep: every this many ticks the log is flushed, node processes checked, progress shown (a
-#: flush is a system call: once per tick it cost more than the plant's model)
+#: lockstep: every this many ticks node processes are checked, progress shown, and the log flushed
+#: when FLUSH_PERIOD_S of wall time passed since its last flush (a flush is a system call: once per
+#: tick it cost more than the plant's model; every 50 ticks, a loop at 20x real time would flush every 2.5 ms)
 FLUSH_TICKS = 50
+FLUSH_PERIOD_S = 0.05  #: as the realtime loop flushes (its "flush log" task): at most this much wall time unflushed
 BENCH_PERIOD_S = 1e-3  #: the bench node's step period in realtime (its events are on a 1 ms grid)
 #: the ACT phase's offset after the SENSE deadlines, as a fraction of the shortest node period: the
 #: ECU samples 250 us after the plant's 1 ms deadline, once the plant and bench have done their work
@@ -66,6 +69,18 @@ def bench_taker(bench, recorder) -> Callable:
             if msg.is_rx:
                 handle(msg, arrival_ns, int(msg.timestamp * 1e9))
 
+        def take_all(frames, stamp_s: float, stamp_ns: int) -> None:  # the lockstep scheduler's batch form
+            stamp_frame_ns = int(stamp_s * 1e9)
+            for msg in frames:
+                record(msg)
+                if msg.is_rx:
+                    ts = msg.timestamp
+                    if ts == stamp_s:
+                        handle(msg, stamp_ns, stamp_frame_ns)
+                    else:
+                        handle(msg, int(round(ts * 1e9)), int(ts * 1e9))
+
+        take.take_all = take_all
         return take
     own = own_keys(bench)
 
@@ -140,22 +155,34 @@ class LockstepDriver:
             self.faults = install_bus_faults(channel, run.scenario.bus_faults, tick_s=run.tick_s)
         ticks = int(math.ceil(run.scenario.duration / run.tick_s - 1e-9)) + 1
         recorder.start_clock()
+        stopped, pace, run_tick = run.stop_event.is_set, options.pace, sched.tick
+        # The heap built so far (numpy, numba, cantools, the run's nodes) out of the collector's scans while
+        # the loop runs: a full collection of it in the loop cost ~110 ms of CPU (a run in three had one)
+        # and every young collection a few times more. The collector stays on for what the loop allocates.
+        # A caller that froze the heap itself keeps its own arrangement (nothing is frozen or thawed here).
+        freeze = gc.get_freeze_count() == 0
+        if freeze:
+            gc.freeze()
         wall0, cpu0 = time.monotonic(), time.thread_time()
-        tick = 0
+        tick, flushed = 0, -math.inf
         try:
             for tick in range(ticks):
-                if run.stop_event.is_set():
+                if stopped():
                     raise RunInterrupted(f"stopped at lockstep tick {tick} (t = {tick * sched.tick_ns * 1e-9:.6f} s)")
-                if options.pace:
-                    run.stop_event.wait(max(0.0, wall0 + tick * sched.tick_ns * 1e-9 / options.pace - time.monotonic()))
-                sched.tick(tick)
-                if tick % FLUSH_TICKS == 0:  # as the realtime loop does, every 50 ms at real time
-                    recorder.flush()
+                if pace:
+                    run.stop_event.wait(max(0.0, wall0 + tick * sched.tick_ns * 1e-9 / pace - time.monotonic()))
+                run_tick(tick)
+                if tick % FLUSH_TICKS == 0:
+                    if time.monotonic() - flushed >= FLUSH_PERIOD_S:
+                        recorder.flush()
+                        flushed = time.monotonic()
                     host.check()
                     run.progress()
         finally:
             self.loop_figures = {"wall_s": time.monotonic() - wall0, "cpu_s": time.thread_time() - cpu0,
                                  "ticks": tick + 1}
+            if freeze:
+                gc.unfreeze()
             # the run's own outcome matters more than a failed goodbye
             self.stop_sent = run.bounded("the lockstep STOP", sched.stop) is None
         run.progress()
