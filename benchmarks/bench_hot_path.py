@@ -17,8 +17,8 @@ printed beside its floor, followed by where the time goes (cProfile's top entrie
   machine its wall time is its CPU time; on a loaded one wall time adds the other processes'),
   its wall time beside it, its CPU per tick by part (each node, the recorder, the rest), the
   run's set-up and post-run work (logs, metrics, report, plots), and the whole command's wall and
-  CPU time in a subprocess (floor 1.5 s wall) with the interpreter's start-up and imports
-  (``clutch-bench --version``) shown apart.
+  CPU time in a subprocess (floor 1.5 s wall) with the interpreter's start-up and the run
+  command's imports (``clutch-bench run --help``) shown apart.
 """
 
 from __future__ import annotations
@@ -135,10 +135,20 @@ def _drain(node, now: int) -> None:
         handle(msg, now, now)
 
 
+def clock_cost_ns(samples: int = 20001) -> float:
+    """The median of two back-to-back ``thread_time_ns`` readings: what one timed interval holds
+    of the clock itself (a system call on some machines: 1.6 us on a VM here)."""
+    clock = time.thread_time_ns
+    readings = [clock() for _ in range(samples)]
+    return statistics.median(b - a for a, b in zip(readings, readings[1:]))
+
+
 def node_cycles() -> bool:
     ok = True
+    cost = clock_cost_ns()
     print(f"Node cycles, CPU per cycle (thread time), demo closed loop on the embedded bus, {SIMULATED_S:g} s "
           f"simulated per period (load average {_load()})")
+    print(f"  (the CPU clock's own cost, {cost / 1e3:.2f} us a reading, is taken off every figure)")
     print(f"  {'period':>7}  {'node':<6} {'median':>8} {'p99':>8} {'max':>8}   floor")
     for period in (1e-3, 2e-4):
         _warm(period)
@@ -152,6 +162,7 @@ def node_cycles() -> bool:
         for name, values, floor in (("plant", loop.plant_ns, (PLANT_MEDIAN_US, PLANT_P99_US)),
                                     ("ecu", loop.ecu_ns, (ECU_MEDIAN_US, None)),
                                     ("bench", loop.bench_ns, None)):
+            values = [v - cost for v in values]
             med, p99, top = _pct(values, 0.5), _pct(values, 0.99), max(values) / 1e3
             if floor is None:
                 note = "(no floor: the bench's own node, per tick)"
@@ -242,10 +253,10 @@ def demo() -> bool:
     print(f"  post-run           {best['post_s']:.3f} s wall (logs closed, metrics, report, plots)")
     if not all(r["passed"] for r in runs):
         print(f"  a run did not pass: {[r['status'] for r in runs]}")
-    shares = demo_shares()
-    print("  the tick loop's CPU per tick by taker (a run with a timer around each; the timers add ~0.3 us a call):")
+    shares = demo_shares(best["cpu_s"])
+    print("  the tick loop's CPU per tick by taker (a run with a timer around each, the timers' cost taken off):")
     for name, us in shares.items():
-        print(f"    {name:<42} {us:6.1f} us")
+        print(f"    {name:<46} {us:6.1f} us")
     profile = cProfile.Profile()
     demo_in_process(profile)
     print(f"\nWhere the tick loop's time goes (cProfile, top {PROFILE_LINES} by own time):")
@@ -253,41 +264,59 @@ def demo() -> bool:
     return ok
 
 
-def demo_shares() -> dict[str, float]:
+def demo_shares(untimed_cpu_s: float) -> dict[str, float]:
     """CPU per tick of each part of the lockstep demo's tick loop: the nodes' receive and step, the
-    recorder, and the rest (the scheduler, the bus's delivery, the timers)."""
+    recorder (per frame, and its flushes, which write the ASC lines), and the rest (the scheduler,
+    the bus's delivery).
+
+    A run with a timer around each part; each timed call's own cost (the clock and the wrapper,
+    measured on a wrapped no-op) is taken off its part, and the rest is what the parts leave of
+    ``untimed_cpu_s``, the same run's tick loop without timers.
+    """
+    import functools
+
     from bench.bench_node import BenchNode
     from bench.recorder import Recorder
     from plant_emulator.node import PlantNode
     from soft_ecu.node import EcuNode
 
-    clock, spent, saved = time.thread_time_ns, {}, []
+    clock, spent, calls, saved = time.thread_time_ns, {}, {}, []
 
-    def timed(cls, method: str, key: str) -> None:
-        inner = getattr(cls, method)
-        saved.append((cls, method, inner))
-
+    def wrap(inner, key: str):
+        @functools.wraps(inner)  # a node's handle_frame still counts as the original (what it passes over)
         def wrapper(*args, **kwargs):
             start = clock()
             try:
                 return inner(*args, **kwargs)
             finally:
                 spent[key] = spent.get(key, 0) + clock() - start
-        setattr(cls, method, wrapper)
+                calls[key] = calls.get(key, 0) + 1
+        return wrapper
 
+    def timed(cls, method: str, key: str) -> None:
+        inner = getattr(cls, method)
+        saved.append((cls, method, inner))
+        setattr(cls, method, wrap(inner, key))
+
+    noop = wrap(lambda *args: None, "noop")
+    for _ in range(20000):
+        noop(1, 2, 3)
+    per_call = spent.pop("noop") / calls.pop("noop")
     for cls, name in ((PlantNode, "plant"), (EcuNode, "ECU"), (BenchNode, "bench node")):
         timed(cls, "handle_frame", f"{name}: receive and check")
         timed(cls, "step", f"{name}: step (its work, encode, send)")
-    timed(Recorder, "on_message_received", "recorder (bench/recorder.py)")
+    timed(Recorder, "on_message_received", "recorder: per frame (bench/recorder.py)")
+    timed(Recorder, "flush", "recorder: flushes (ASC lines, to the kernel)")
     try:
         run = demo_in_process()
     finally:
         for cls, method, inner in saved:
             setattr(cls, method, inner)
     ticks = run["ticks"]
-    out = {key: ns / ticks / 1e3 for key, ns in sorted(spent.items())}
-    out["the rest (scheduler, bus, timers)"] = run["cpu_s"] * 1e6 / ticks - sum(out.values())
-    out["total"] = run["cpu_s"] * 1e6 / ticks
+    out = {key: (ns - calls[key] * per_call) / ticks / 1e3 for key, ns in sorted(spent.items())}
+    out["the rest (scheduler, bus)"] = untimed_cpu_s * 1e6 / ticks - sum(out.values())
+    out["total (the run without timers)"] = untimed_cpu_s * 1e6 / ticks
+    out["(a timed call's own cost, taken off)"] = per_call / 1e3
     return out
 
 
@@ -314,12 +343,12 @@ def whole_command() -> bool:
     with tempfile.TemporaryDirectory() as cwd:
         run(["run", "demo", "--no-dashboard"], cwd)  # warm
         runs = [run(["run", "demo", "--no-dashboard"], cwd) for _ in range(3)]
-        starts = [run(["--version"], cwd) for _ in range(3)]
+        starts = [run(["run", "--help"], cwd) for _ in range(3)]
     wall, cpu = min(r[0] for r in runs), min(r[1] for r in runs)
     print(f"\nWhole command `clutch-bench run demo --no-dashboard`, warm, best of 3 (load average {_load()}): "
           f"{wall:.2f} s wall, {cpu:.2f} s CPU   floor <= {DEMO_WALL_S:g} s: {_mark(wall <= DEMO_WALL_S)} "
           f"(by CPU: {_mark(cpu <= DEMO_WALL_S)})")
-    print(f"  of which interpreter start-up and the CLI's imports (`clutch-bench --version`): "
+    print(f"  of which interpreter start-up and the run command's imports (`clutch-bench run --help`): "
           f"{min(r[0] for r in starts):.2f} s wall, {min(r[1] for r in starts):.2f} s CPU")
     return wall <= DEMO_WALL_S
 
