@@ -20,13 +20,18 @@ from collections import Counter
 from typing import Callable, NamedTuple
 
 import can
+import numpy as np
 from cantools.database.can import Message, Signal
 
-from hil_common.binding_codegen import (UNMAPPED, compile_decoder, compile_encoder, compile_overlay,
+from hil_common.binding_codegen import (UNMAPPED, _constant_words, compile_decoder, compile_encoder, compile_overlay,
                                         compile_page_decoder, compile_page_encoders, pages_supported)
 from hil_common.e2e_profiles import E2ECheckStatus, E2EReceiver, E2ESender
 from hil_common.errors import DecodeError, EncodeError
 from hil_common.fastcodec import field_layout, supports
+from hil_common.frame_kernel import (COLS, D_BIG, D_CHECK, D_CONV_GAIN, D_CONV_OFF, D_ENUM_COUNT, D_ENUM_START,
+                                     D_HI, D_IDENTITY, D_KIND, D_LENGTH, D_LO, D_OFFSET, D_SCALE, D_SHIFT, D_SIGNED,
+                                     KIND_COUNT, KIND_ENUM, KIND_REAL, carried, encode_frame, encode_row, header_row,
+                                     layout)
 
 __all__ = ["UNMAPPED", "FrameDecoder", "FrameEncoder", "Reception", "signal_bits"]
 
@@ -100,6 +105,8 @@ class FrameEncoder(_Binding):
                                          if s.multiplexer_ids is None or page in s.multiplexer_ids}
                                   for page in spec.pages}
         self.sent = 0
+        #: compiled encoders (hil_common.frame_kernel) by the sender's own signals; False: not compilable
+        self._kernels: dict[tuple[str, ...], _EncodeKernel | bool] = {}
 
     def encode(self, values: dict, page: int | None = None, signals: dict | None = None) -> bytes:
         """The protected payload carrying ``values`` (every quantity of the message, or of ``page``).
@@ -119,6 +126,11 @@ class FrameEncoder(_Binding):
     def encode_clipped(self, values: dict, page: int | None = None,
                        signals: dict | None = None) -> tuple[bytes, tuple[str, ...]]:
         """Like :meth:`encode`, but values outside a signal's range are clipped to it and named."""
+        kernel = self._kernels.get(tuple(signals) if signals else ())
+        if kernel is None and self._encode_into is not None:
+            kernel = self._kernel(tuple(signals) if signals else ())
+        if kernel:
+            return self._encode_kernel(kernel, values, signals)
         clipped: list[str] = []
         encode_into = self._encode_into
         if encode_into is None:
@@ -140,6 +152,41 @@ class FrameEncoder(_Binding):
             self.e2e.protect(buf)
         self.sent += 1
         return bytes(buf), (tuple(clipped) if clipped else ())
+
+    def _encode_kernel(self, kernel: "_EncodeKernel", values: dict, signals: dict | None) -> tuple[bytes, tuple]:
+        """encode_clipped through the compiled kernel (hil_common.frame_kernel): the quantities gathered
+        into its array by generated code, packed and protected in one call."""
+        if self._alive is not None:
+            self.alive = (self.alive + 1) % self._alive[1]
+        q = kernel.q
+        try:
+            kernel.gather(q, values, signals, self.alive)
+        except KeyError as exc:
+            raise EncodeError(self._missing(values, exc.args[0])) from None
+        except (TypeError, ValueError):
+            raise EncodeError(self._not_a_number(values)) from None
+        buf = kernel.buf
+        mask = encode_frame(q, kernel.layout, buf, kernel.e2e_state)
+        self.sent += 1
+        if kernel.library_e2e:  # a profile the kernel leaves to the library
+            data = bytearray(buf)
+            self.e2e.protect(data)
+            data = bytes(data)
+        else:
+            data = buf.tobytes()
+        if mask:
+            return data, tuple(name for i, name in enumerate(kernel.names) if mask >> i & 1)
+        return data, ()
+
+    def _kernel(self, own: tuple[str, ...]) -> "_EncodeKernel | bool":
+        """The compiled encoder of this message with the sender's own signals ``own`` (False: it needs
+        the generated Python path)."""
+        if own:
+            self._check_own(own)
+        alive = None if self._alive is None else self._alive[0]
+        kernel = _EncodeKernel.build(self.name, self._message, self.bindings, self._template, alive, own, self.e2e)
+        self._kernels[own] = kernel if kernel is not None else False
+        return self._kernels[own]
 
     def message(self, values: dict, page: int | None = None, timestamp: float = 0.0) -> can.Message:
         """The frame, ready for ``bus.send``."""
@@ -256,6 +303,58 @@ class FrameEncoder(_Binding):
             raise EncodeError(f'message "{self.name}": {exc}') from exc
 
 
+class _EncodeKernel:
+    """What :func:`hil_common.frame_kernel.encode_frame` needs for one message and set of own signals:
+    the table of the driven signals (own signals, quantities, alive counter, in that order), the
+    constant words, the E2E configuration and state, and the generated ``gather`` that fills its
+    value array from the quantities (enumerations mapped, counts wrapped, as compile_encoder does)."""
+
+    __slots__ = ("layout", "buf", "e2e_state", "library_e2e", "names", "q", "gather")
+
+    @classmethod
+    def build(cls, name: str, message: Message, bindings, constants: dict, alive: str | None, own: tuple[str, ...],
+              e2e: E2ESender | None) -> "_EncodeKernel | None":
+        fields = {s.name: field_layout(s, message.length) for s in message.signals}
+        const_le, const_be = _constant_words(message, {s: v for s, v in constants.items() if s not in own})
+        rows, driven, lines = [], [], ["def gather(q, v, o, alive):"]
+        namespace: dict = {"int": int}
+        for signal in own:
+            lines.append(f"    q[{len(rows)}] = o[{signal!r}]")
+            rows.append(encode_row(fields[signal]))
+            driven.append(fields[signal])
+        for b in bindings:
+            f, i, kind, quantity = fields[b.signal], len(rows), b.quantity.kind, b.quantity.name
+            if kind == "real":
+                convert = not (b.conversion.offset == 0 and b.conversion.gain == 1)  # as compile_encoder
+                lines.append(f"    q[{i}] = v[{quantity!r}]")
+                rows.append(encode_row(f, b.conversion.offset, b.conversion.gain, convert))
+            elif kind == "enum":
+                namespace[f"T{i}"] = dict(b.to_ecu)
+                lines.append(f"    q[{i}] = T{i}[v[{quantity!r}]]")
+                rows.append(encode_row(f))
+            else:
+                lines.append(f"    q[{i}] = int(v[{quantity!r}]) % {b.modulo}")
+                rows.append(encode_row(f))
+            driven.append(f)
+        if alive is not None:
+            lines.append(f"    q[{len(rows)}] = alive")
+            rows.append(encode_row(fields[alive]))
+            driven.append(fields[alive])
+        if not carried(driven, message.length) or const_le >= 1 << 64 or const_be >= 1 << 64:
+            return None
+        kernel = cls()
+        settings = None if e2e is None else e2e.settings
+        kernel.layout = layout(header_row(message.length, settings, len(rows), (const_le, const_be)), rows)
+        kernel.buf = np.zeros(message.length, np.uint8)
+        kernel.e2e_state = e2e.state if e2e is not None else np.zeros(2, np.int64)
+        kernel.library_e2e = e2e is not None and settings.profile != 1
+        kernel.names = tuple(f.name for f in driven)
+        kernel.q = np.zeros(len(rows))
+        exec(compile("\n".join(lines), f"<gather {name}>", "exec"), namespace)
+        kernel.gather = namespace["gather"]
+        return kernel
+
+
 class FrameDecoder(_Binding):
     """Payload -> E2E status and quantities of one message (one per receiving node)."""
 
@@ -275,6 +374,9 @@ class FrameDecoder(_Binding):
         if spec.multiplexer is None and self._generated:
             self._checked = compile_decoder(self.name, message, bindings, self.unmapped, limits=self.limits,
                                             problem=self.out_of_range)
+        #: the compiled check (hil_common.frame_kernel.check_frame), None where the message needs the
+        #: Python path (multiplexed, float or wide signals, an E2E profile other than 1)
+        self.kernel = _DecodeKernel.build(self) if self._checked is not None else None
 
     def check(self, data: bytes) -> E2ECheckStatus:
         """The frame's E2E status (OK for an unprotected message); counts are updated."""
@@ -344,6 +446,60 @@ class FrameDecoder(_Binding):
             if s in signals:
                 out[q] = int(signals[s])
         return out
+
+
+class _DecodeKernel:
+    """What :func:`hil_common.frame_kernel.check_frame` needs for one received message: its layout (the
+    E2E header, one row per quantity, the enumerations' pairs), the E2E receiver's state, the output
+    array, and the generated ``values_of`` that turns the array into the quantities dict the Python
+    decoder returns (the same values, of the same types)."""
+
+    __slots__ = ("layout", "e2e_state", "out", "values_of")
+
+    @classmethod
+    def build(cls, decoder: "FrameDecoder") -> "_DecodeKernel | None":
+        e2e = decoder.e2e
+        if e2e is not None and e2e.settings.profile != 1:
+            return None
+        message, length = decoder._message, decoder.length
+        fields = {s.name: field_layout(s, length) for s in message.signals}
+        used = [fields[b.signal] for b in decoder.bindings]
+        if not carried(used, length):
+            return None
+        rows, pairs, items = [], [], []
+        namespace: dict = {"int": int}
+        first_pair = 1 + len(decoder.bindings)
+        for i, b in enumerate(decoder.bindings):
+            f, kind, q = fields[b.signal], b.quantity.kind, b.quantity.name
+            row = [0.0] * COLS
+            row[D_IDENTITY], row[D_OFFSET], row[D_SCALE] = float(f.identity), float(f.offset), float(f.scale)
+            row[D_LENGTH], row[D_SHIFT], row[D_BIG], row[D_SIGNED] = (float(f.length), float(f.shift),
+                                                                     float(f.big_endian), float(f.signed))
+            if q in decoder.limits:
+                row[D_CHECK] = 1.0
+                row[D_LO], row[D_HI] = (float(x) for x in decoder.limits[q])
+            if kind == "real":
+                row[D_KIND], row[D_CONV_GAIN], row[D_CONV_OFF] = KIND_REAL, b.conversion.gain, b.conversion.offset
+                integral = all(isinstance(x, int) for x in (b.conversion.gain, b.conversion.offset)) and (
+                    f.identity or all(isinstance(x, int) for x in (f.scale, f.offset)))
+                items.append(f"{q!r}: int(o[{i}])" if integral else f"{q!r}: o[{i}]")
+            elif kind == "enum":
+                row[D_KIND], row[D_ENUM_START], row[D_ENUM_COUNT] = KIND_ENUM, first_pair + len(pairs), len(b.to_bench)
+                pairs += [[float(ecu), float(code)] + [0.0] * (COLS - 2) for ecu, code in b.to_bench.items()]
+                namespace[f"C{i}"] = {float(code): code for code in b.to_bench.values()}  # the codes themselves
+                items.append(f"{q!r}: C{i}[o[{i}]]")
+            else:
+                row[D_KIND] = KIND_COUNT
+                items.append(f"{q!r}: int(o[{i}])")
+            rows.append(row)
+        kernel = cls()
+        kernel.layout = layout(header_row(length, None if e2e is None else e2e.settings, len(rows)), rows + pairs)
+        kernel.e2e_state = e2e.state if e2e is not None else np.zeros(3, np.int64)
+        kernel.out = np.zeros(len(rows))
+        source = "def values_of(out):\n    o = out.tolist()\n    return {" + ", ".join(items) + "}"
+        exec(compile(source, f"<values of {decoder.name}>", "exec"), namespace)
+        kernel.values_of = namespace["values_of"]
+        return kernel
 
 
 def _si_range(signal: Signal, gain: float, offset: float) -> tuple[float, float]:

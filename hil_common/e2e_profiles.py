@@ -33,6 +33,8 @@ from dataclasses import dataclass, field
 from functools import partial
 from typing import Callable
 
+import numpy as np
+
 from e2e import p01, p02, p04, p05, p06, p07, p11
 
 from hil_common.e2e import E2ECounters
@@ -222,10 +224,31 @@ class E2ESender:
     def __init__(self, settings: E2ESettings, frame_length: int):
         self.settings = _checked(settings, frame_length)
         self.modulo = settings.spec.counter_modulo
+        #: the last counter sent and the frozen flag, in the layout the compiled encoder
+        #: (hil_common.frame_kernel.encode_frame) stamps profile 1's header with
+        self.state = np.zeros(2, np.int64)
         self.counter = self.modulo - 1  #: the last counter sent; the first frame carries 0
         self.frozen = False  #: every frame repeats the last counter (see :meth:`freeze`)
         _, self._write_counter = _counter_access(settings)
         self._protect, _, _ = _library(settings)
+
+    @property
+    def counter(self) -> int:
+        """The last counter sent."""
+        return int(self.state[0])
+
+    @counter.setter
+    def counter(self, value: int) -> None:
+        self.state[0] = value
+
+    @property
+    def frozen(self) -> bool:
+        """Every frame repeats the last counter (see :meth:`freeze`)."""
+        return bool(self.state[1])
+
+    @frozen.setter
+    def frozen(self, value: bool) -> None:
+        self.state[1] = bool(value)
 
     def freeze(self) -> None:
         """From now on every frame repeats the last counter, with a valid CRC over its new data (a fault)."""
@@ -258,15 +281,54 @@ class E2EReceiver:
     settings: E2ESettings
     frame_length: int
     counters: E2ECounters = field(default_factory=E2ECounters)
-    last_counter: int | None = None
-    _rejected_since_ok: int = 0  #: frames rejected for their CRC since the last good one
 
     def __post_init__(self):
         _checked(self.settings, self.frame_length)
+        #: the last counter accepted (-1: none yet), the frames rejected for their CRC since the last good
+        #: one, the frames lost at the last jump: the layout the compiled check
+        #: (hil_common.frame_kernel.check_frame) keeps the sequence in
+        self.state = np.array([-1, 0, 0], np.int64)
         self.modulo = self.settings.spec.counter_modulo
         self._read_counter, _ = _counter_access(self.settings)
         _, self._check, mutable = _library(self.settings)
         self._scratch = bytearray(self.frame_length) if mutable else None
+
+    @property
+    def last_counter(self) -> int | None:
+        """The counter of the last frame accepted (None before the first)."""
+        last = int(self.state[0])
+        return None if last < 0 else last
+
+    @last_counter.setter
+    def last_counter(self, value: int | None) -> None:
+        self.state[0] = -1 if value is None else value
+
+    @property
+    def _rejected_since_ok(self) -> int:
+        return int(self.state[1])
+
+    @_rejected_since_ok.setter
+    def _rejected_since_ok(self, value: int) -> None:
+        self.state[1] = value
+
+    def record(self, status: int) -> E2ECheckStatus:
+        """Count a status the compiled check returned (hil_common.frame_kernel.ST_*), as :meth:`check` does."""
+        c = self.counters
+        if status == 0:
+            c.ok += 1
+            return E2ECheckStatus.OK
+        if status == 2:
+            c.repeated += 1
+            return E2ECheckStatus.REPEATED
+        if status == 4:
+            c.crc_errors += 1
+            return E2ECheckStatus.ERROR
+        c.jumps += 1
+        c.lost_frames += int(self.state[2])
+        if status == 3:
+            c.wrong_sequence += 1
+            return E2ECheckStatus.WRONGSEQUENCE
+        return E2ECheckStatus.OKSOMELOST
 
     def check(self, data: bytes | bytearray) -> E2ECheckStatus:
         """Check one received frame and update the counts."""

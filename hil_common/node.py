@@ -28,6 +28,8 @@ from hil_common.contract import cycle_time_s, messages_received_by, messages_sen
 from hil_common.e2e import E2EConfig
 from hil_common.e2e_profiles import E2ECheckStatus, E2ESender
 from hil_common.errors import DecodeError, E2EError, EncodeError, must_be
+from hil_common.frame_kernel import F_OUT_OF_RANGE, F_UNMAPPED, STATUS_MASK
+from hil_common.frame_kernel import check_frame as _check_frame
 from hil_common.mapping import Mapping, MessageSpec, project_mapping
 from hil_common.monitor import DEFAULT_TIMEOUT_FACTOR, MessageMonitor
 from hil_common.phases import Phase  # noqa: F401  (the lockstep phases, re-exported where nodes import them)
@@ -81,6 +83,12 @@ class RxEntry:
     decoder: FrameDecoder | None = None
     codec: MessageCodec | None = None
     fresh: bool = False  #: a frame was accepted since :meth:`NodeABC.take_fresh` last asked
+    #: the decoder's compiled check (E2E, decoding and ranges in one call), None: the Python path
+    kernel: object | None = None
+
+    def __post_init__(self):
+        if self.decoder is not None:
+            self.kernel = self.decoder.kernel
 
     @property
     def mapped(self) -> bool:
@@ -348,17 +356,36 @@ class NodeABC(abc.ABC):
             return
         if type(data) is not bytes:
             data = bytes(data)
-        status = entry.monitor.observe(arrival_ns, frame_ts_ns, data)
-        if status is not _OK and status is not _OKSOMELOST:
-            self.rx_stats.e2e_rejected[name] += 1
-            self._on_e2e_error(name, status, arrival_ns)
-            return
-        try:
-            values, problem = entry.checked(data)
-        except DecodeError as exc:
-            self.rx_stats.decode_errors[name] += 1
-            self._reject(name, "undecodable", str(exc), arrival_ns)
-            return
+        kernel = entry.kernel
+        if kernel is not None:  # E2E, decoding and ranges in one compiled call (hil_common.frame_kernel)
+            entry.monitor.observe(arrival_ns, frame_ts_ns)
+            code = _check_frame(data, kernel.layout, kernel.e2e_state, kernel.out)
+            e2e = entry.decoder.e2e
+            if e2e is not None:
+                if code & _STATUS_MASK:
+                    status = e2e.record(code & _STATUS_MASK)
+                    if status is not _OKSOMELOST:
+                        self.rx_stats.e2e_rejected[name] += 1
+                        self._on_e2e_error(name, status, arrival_ns)
+                        return
+                else:
+                    e2e.counters.ok += 1
+            if code & _FLAGS:  # a value out of range or without a bench name: the Python decoder names it
+                values, problem = entry.checked(data)
+            else:
+                values, problem = kernel.values_of(kernel.out), None
+        else:
+            status = entry.monitor.observe(arrival_ns, frame_ts_ns, data)
+            if status is not _OK and status is not _OKSOMELOST:
+                self.rx_stats.e2e_rejected[name] += 1
+                self._on_e2e_error(name, status, arrival_ns)
+                return
+            try:
+                values, problem = entry.checked(data)
+            except DecodeError as exc:
+                self.rx_stats.decode_errors[name] += 1
+                self._reject(name, "undecodable", str(exc), arrival_ns)
+                return
         if problem is not None:
             self.rx_stats.out_of_range[name] += 1
             self._reject(name, "out of range", problem, arrival_ns)
@@ -510,6 +537,7 @@ class NodeABC(abc.ABC):
 
 _EXTENDED = 1 << 31  #: bit 31 of a frame key: an extended identifier (29 bits) in one int with the standard ones
 _OK, _OKSOMELOST = E2ECheckStatus.OK, E2ECheckStatus.OKSOMELOST  #: the statuses whose data may be used
+_STATUS_MASK, _FLAGS = STATUS_MASK, F_OUT_OF_RANGE | F_UNMAPPED
 
 
 def _frame_key(frame_id: int, extended: bool) -> int:
