@@ -107,6 +107,8 @@ class FrameEncoder(_Binding):
         self.sent = 0
         #: compiled encoders (hil_common.frame_kernel) by the sender's own signals; False: not compilable
         self._kernels: dict[tuple[str, ...], _EncodeKernel | bool] = {}
+        #: the compiled encoder without own signals (None: the message needs the Python path)
+        self._plain_kernel = self._kernel(()) if self._encode_into is not None else None
 
     def encode(self, values: dict, page: int | None = None, signals: dict | None = None) -> bytes:
         """The protected payload carrying ``values`` (every quantity of the message, or of ``page``).
@@ -126,9 +128,13 @@ class FrameEncoder(_Binding):
     def encode_clipped(self, values: dict, page: int | None = None,
                        signals: dict | None = None) -> tuple[bytes, tuple[str, ...]]:
         """Like :meth:`encode`, but values outside a signal's range are clipped to it and named."""
-        kernel = self._kernels.get(tuple(signals) if signals else ())
-        if kernel is None and self._encode_into is not None:
-            kernel = self._kernel(tuple(signals) if signals else ())
+        if signals:
+            own = tuple(signals)
+            kernel = self._kernels.get(own)
+            if kernel is None and self._encode_into is not None:
+                kernel = self._kernel(own)
+        else:
+            kernel = self._plain_kernel
         if kernel:
             return self._encode_kernel(kernel, values, signals)
         clipped: list[str] = []
@@ -158,13 +164,16 @@ class FrameEncoder(_Binding):
         into its array by generated code, packed and protected in one call."""
         if self._alive is not None:
             self.alive = (self.alive + 1) % self._alive[1]
-        q = kernel.q
-        try:
-            kernel.gather(q, values, signals, self.alive)
-        except KeyError as exc:
-            raise EncodeError(self._missing(values, exc.args[0])) from None
-        except (TypeError, ValueError):
-            raise EncodeError(self._not_a_number(values)) from None
+        if kernel.gather is None:  # a source kernel: the rows read ``values`` (an array) where they say
+            q = values
+        else:
+            q = kernel.q
+            try:
+                kernel.gather(q, values, signals, self.alive)
+            except KeyError as exc:
+                raise EncodeError(self._missing(values, exc.args[0])) from None
+            except (TypeError, ValueError):
+                raise EncodeError(self._not_a_number(values)) from None
         buf = kernel.buf
         mask = encode_frame(q, kernel.layout, buf, kernel.e2e_state)
         self.sent += 1
@@ -177,6 +186,21 @@ class FrameEncoder(_Binding):
         if mask:
             return data, tuple(name for i, name in enumerate(kernel.names) if mask >> i & 1)
         return data, ()
+
+    def source_kernel(self, index: dict[str, int]) -> "_EncodeKernel | None":
+        """A compiled encoder that reads every quantity from a sender's own value array (``index``: where
+        each quantity sits in it) instead of a dict: :meth:`encode_array`. None when the message needs
+        more than real quantities (enumerations, counts, an alive counter) or the Python path."""
+        if self._plain_kernel is None or not self._plain_kernel or self._alive is not None or any(
+                b.quantity.kind != "real" or b.quantity.name not in index for b in self.bindings):
+            return None
+        return _EncodeKernel.build(self.name, self._message, self.bindings, self._template, None, (), self.e2e,
+                                   index)
+
+    def encode_array(self, kernel: "_EncodeKernel", values) -> tuple[bytes, tuple[str, ...]]:
+        """:meth:`encode_clipped` of the quantities in ``values`` (the array ``kernel``, a
+        :meth:`source_kernel`, was made for)."""
+        return self._encode_kernel(kernel, values, None)
 
     def _kernel(self, own: tuple[str, ...]) -> "_EncodeKernel | bool":
         """The compiled encoder of this message with the sender's own signals ``own`` (False: it needs
@@ -313,7 +337,7 @@ class _EncodeKernel:
 
     @classmethod
     def build(cls, name: str, message: Message, bindings, constants: dict, alive: str | None, own: tuple[str, ...],
-              e2e: E2ESender | None) -> "_EncodeKernel | None":
+              e2e: E2ESender | None, index: dict[str, int] | None = None) -> "_EncodeKernel | None":
         fields = {s.name: field_layout(s, message.length) for s in message.signals}
         const_le, const_be = _constant_words(message, {s: v for s, v in constants.items() if s not in own})
         rows, driven, lines = [], [], ["def gather(q, v, o, alive):"]
@@ -327,7 +351,8 @@ class _EncodeKernel:
             if kind == "real":
                 convert = not (b.conversion.offset == 0 and b.conversion.gain == 1)  # as compile_encoder
                 lines.append(f"    q[{i}] = v[{quantity!r}]")
-                rows.append(encode_row(f, b.conversion.offset, b.conversion.gain, convert))
+                rows.append(encode_row(f, b.conversion.offset, b.conversion.gain, convert,
+                                       -1 if index is None else index[quantity]))
             elif kind == "enum":
                 namespace[f"T{i}"] = dict(b.to_ecu)
                 lines.append(f"    q[{i}] = T{i}[v[{quantity!r}]]")
@@ -350,8 +375,10 @@ class _EncodeKernel:
         kernel.library_e2e = e2e is not None and settings.profile != 1
         kernel.names = tuple(f.name for f in driven)
         kernel.q = np.zeros(len(rows))
-        exec(compile("\n".join(lines), f"<gather {name}>", "exec"), namespace)
-        kernel.gather = namespace["gather"]
+        kernel.gather = None
+        if index is None:
+            exec(compile("\n".join(lines), f"<gather {name}>", "exec"), namespace)
+            kernel.gather = namespace["gather"]
         return kernel
 
 

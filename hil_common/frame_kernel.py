@@ -43,7 +43,9 @@ COLS = 17
 (H_LENGTH, H_PROFILE, H_DATA_ID, H_MODE, H_E2E_LENGTH, H_OFFSET, H_MODULO, H_MAX_DELTA, H_SIGNALS, H_WORDS) = range(10)
 #: H_WORDS..H_WORDS+7: the constant little- and big-endian words, 16 bits a column (exact in a float64)
 # encode rows: one per driven signal, in the order the caller fills ``q``
-(E_CONV, E_CONV_OFF, E_CONV_GAIN, E_MIN, E_MAX, E_IDENTITY, E_OFFSET, E_SCALE, E_LENGTH, E_SHIFT, E_BIG) = range(11)
+(E_CONV, E_CONV_OFF, E_CONV_GAIN, E_MIN, E_MAX, E_IDENTITY, E_OFFSET, E_SCALE, E_LENGTH, E_SHIFT, E_BIG,
+ E_SOURCE) = range(12)
+#: E_SOURCE: where the row's value sits in ``q`` (-1: at the row's own index, what a gather filled)
 # decode rows: one per bound quantity, in the order of ``out``
 (D_KIND, D_CONV_OFF, D_CONV_GAIN, D_LO, D_HI, D_CHECK, D_IDENTITY, D_OFFSET, D_SCALE, D_LENGTH, D_SHIFT, D_BIG,
  D_SIGNED, D_ENUM_START, D_ENUM_COUNT) = range(15)
@@ -126,7 +128,7 @@ def encode_frame(q, layout, buf, state):
     clipped = 0
     for i in range(np.int64(h[H_SIGNALS])):
         row = layout[1 + i]
-        v = q[i]
+        v = q[i] if row[E_SOURCE] < 0.0 else q[np.int64(row[E_SOURCE])]
         if row[E_CONV] != 0.0:
             v = (v - row[E_CONV_OFF]) / row[E_CONV_GAIN]
         lo, hi = row[E_MIN], row[E_MAX]
@@ -252,9 +254,12 @@ def _fits(f: FieldLayout) -> bool:
     return True
 
 
-def encode_row(f: FieldLayout, conv_offset: float = 0.0, conv_gain: float = 1.0, convert: bool = False) -> list:
-    """The encode row of field ``f`` (``convert``: its value is a quantity, (x - conv_offset) / conv_gain)."""
+def encode_row(f: FieldLayout, conv_offset: float = 0.0, conv_gain: float = 1.0, convert: bool = False,
+               source: int = -1) -> list:
+    """The encode row of field ``f`` (``convert``: its value is a quantity, (x - conv_offset) / conv_gain;
+    ``source``: where the value sits in the value array, -1 at the row's own index)."""
     row = [0.0] * COLS
+    row[E_SOURCE] = float(source)
     row[E_CONV], row[E_CONV_OFF], row[E_CONV_GAIN] = float(convert), float(conv_offset), float(conv_gain)
     row[E_MIN], row[E_MAX] = float(f.minimum), float(f.maximum)
     row[E_IDENTITY], row[E_OFFSET], row[E_SCALE] = float(f.identity), float(f.offset), float(f.scale)

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 import can
+import numpy as np
 
 from hil_common.binding import FrameDecoder, FrameEncoder
 from hil_common.codec import Codec, MessageCodec
@@ -58,6 +59,9 @@ class TxEntry:
     #: the frame handed to ``bus.send``, re-used for every frame of this message (a bus copies or
     #: serialises a frame when it is sent: python-can's interfaces and the embedded bus all do)
     msg: can.Message | None = None
+    #: a compiled encoder reading the sender's own value array (FrameEncoder.source_kernel): when the
+    #: node's _compose returns that array instead of a dict, the frame is packed from it
+    source: object | None = None
 
     def __post_init__(self):
         self.msg = can.Message(arbitration_id=self.frame_id, is_extended_id=self.is_extended, is_fd=self.is_fd,
@@ -164,8 +168,12 @@ class RxStats:
     @property
     def rejected(self) -> int:
         """Every frame counted here."""
-        return (_total(self.unknown_ids) + _total(self.decode_errors) + _total(self.e2e_rejected)
-                + _total(self.out_of_range) + _total(self.refused))
+        try:  # Tallies keep their totals (the nodes report this every status frame)
+            return (self.unknown_ids.total_count + self.decode_errors.total_count + self.e2e_rejected.total_count
+                    + self.out_of_range.total_count + self.refused.total_count)
+        except AttributeError:  # a plain Counter put in place of a Tally
+            return (_total(self.unknown_ids) + _total(self.decode_errors) + _total(self.e2e_rejected)
+                    + _total(self.out_of_range) + _total(self.refused))
 
     def as_dict(self) -> dict[str, dict[str, int]]:
         return {k: dict(v) for k, v in vars(self).items()}
@@ -273,6 +281,7 @@ class NodeABC(abc.ABC):
         #: every (id, extended) of either catalogue: a frame there that this node does not consume is not unknown
         self._known = set(self.mapping.catalogue.by_key()) | {(m.frame_id, bool(m.is_extended_frame))
                                                                for m in self.codec.db.messages}
+        self._known_int = frozenset(_frame_key(fid, ext) for fid, ext in self._known)  #: the same by frame key
 
     # -- construction -------------------------------------------------------------------
     def _build_tx(self, periods: dict[str, float | None]) -> dict[str, TxEntry]:
@@ -344,6 +353,10 @@ class NodeABC(abc.ABC):
         ext = msg.is_extended_id
         entry = self._rx_by_int.get(msg.arbitration_id | _EXTENDED if ext else msg.arbitration_id)
         if entry is None or msg.is_error_frame or msg.is_remote_frame:
+            aid = msg.arbitration_id
+            if entry is None and not msg.is_error_frame and not msg.is_remote_frame and 0 <= aid < _EXTENDED and (
+                    (aid | _EXTENDED if ext else aid) in self._known_int):
+                return  # a message of the catalogues this node does not consume (e.g. another node's ack)
             key = (msg.arbitration_id, bool(ext))
             if key not in self._known or msg.is_error_frame or msg.is_remote_frame:
                 self.rx_stats.unknown_ids[hex(msg.arbitration_id) + ("x" if key[1] else "")] += 1
@@ -461,13 +474,17 @@ class NodeABC(abc.ABC):
     def _send_entry(self, entry: TxEntry, values: dict[str, float], now_ns: int, clip: bool) -> can.Message:
         name = entry.name
         encoder = entry.encoder
-        if encoder is not None:
+        if type(values) is _ndarray:  # the node's own value array, packed by the entry's source kernel
+            data, clipped = encoder.encode_array(entry.source, values)
+        elif encoder is not None:
             page = None
             if entry.pages:
                 page = entry.pages[entry.next_page]
                 entry.next_page = (entry.next_page + 1) % len(entry.pages)
             own = self._own_signals(name)
-            if clip:
+            if clip and own is None and page is None and encoder._plain_kernel:  # encode_clipped's compiled path
+                data, clipped = encoder._encode_kernel(encoder._plain_kernel, values, None)
+            elif clip:
                 data, clipped = encoder.encode_clipped(values, page, own)
             else:
                 data, clipped = encoder.encode(values, page, own), ()
@@ -538,6 +555,7 @@ class NodeABC(abc.ABC):
 _EXTENDED = 1 << 31  #: bit 31 of a frame key: an extended identifier (29 bits) in one int with the standard ones
 _OK, _OKSOMELOST = E2ECheckStatus.OK, E2ECheckStatus.OKSOMELOST  #: the statuses whose data may be used
 _STATUS_MASK, _FLAGS = STATUS_MASK, F_OUT_OF_RANGE | F_UNMAPPED
+_ndarray = np.ndarray
 
 
 def _frame_key(frame_id: int, extended: bool) -> int:

@@ -41,7 +41,7 @@ from plant_emulator.config import PlantConfig
 from plant_emulator.fault_frames import (CHANNEL_QUANTITY, FaultRequest, fault_request, fault_type_of,
                                          invalid_raw_writer)
 from plant_emulator.faults import FaultKind, FaultSpec
-from plant_emulator.plant import Plant, PlantSample
+from plant_emulator.plant import READING_INDEX, TRUTH_INDEX, Plant, PlantSample
 from plant_emulator.sensors import SensorConfig
 
 log = logging.getLogger(__name__)
@@ -54,6 +54,13 @@ FAULT_TYPES = tuple(PlantFault)
 _FREEZE, _CRC_CORRUPT = PlantFault.SENSOR_COUNTER_FREEZE, PlantFault.SENSOR_CRC_CORRUPT
 CONFIG_NONE, CONFIG_APPLIED, CONFIG_REFUSED = ConfigState.NONE, ConfigState.APPLIED, ConfigState.REFUSED
 DEFAULT_COMMAND_TIMEOUT_FACTOR = 10.0
+#: where each sensor and truth quantity sits in Plant.values (what quantities() gives by name)
+PLANT_VALUE_INDEX = {"clutch_position": READING_INDEX["x"], "chamber_pressure": READING_INDEX["p2"],
+                     "supply_pressure": READING_INDEX["ps"], "valve_current": READING_INDEX["i"],
+                     "true_position": TRUTH_INDEX["x"], "true_velocity": TRUTH_INDEX["v"],
+                     "line_pressure": TRUTH_INDEX["p1"], "true_chamber_pressure": TRUTH_INDEX["p2"],
+                     "spool_position": TRUTH_INDEX["xv"], "valve_flow": TRUTH_INDEX["q1"],
+                     "actuator_flow": TRUTH_INDEX["q2"], "true_coil_current": TRUTH_INDEX["i"]}
 
 
 class PlantNode(NodeABC):
@@ -119,6 +126,9 @@ class PlantNode(NodeABC):
         self._invalid_now: list = []  #: writers of the frame being sent (NaN readings)
         self._invalid_on = False  #: a SENSOR_INVALID fault is active (only then a reading can be NaN)
         self._sensor_set = frozenset(self.sensor_messages)
+        #: the periodic messages packed straight from Plant.values (only real quantities; others take the dict)
+        for name in self.sensor_messages + self.truth_messages:
+            self.tx[name].source = self.tx[name].encoder.source_kernel(PLANT_VALUE_INDEX)
 
     def _set_periods(self, sensor_s: float | None, truth_s: float | None, sensor_what: str, truth_what: str) -> None:
         """Give every sensor message ``sensor_s`` and every truth message ``truth_s`` (None: keep its own)."""
@@ -153,7 +163,7 @@ class PlantNode(NodeABC):
         self.plant.reset()
         self._sim_ns = 0
         self._grid_s = self.grid_ns * 1e-9
-        self.sample: PlantSample = self.plant.sample()
+        self.sample = self.plant.sample()
         self._values = None
 
     @property
@@ -169,28 +179,43 @@ class PlantNode(NodeABC):
         target = now_ns - now_ns % grid
         if self._sim_ns >= target:
             return
-        advance, demand, period, on = self.plant.advance, self.demand, self._grid_s, self.driver_state == DRIVER_ON
+        advance, demand, period, on = self.plant.advance_values, self.demand, self._grid_s, self.driver_state == DRIVER_ON
         while self._sim_ns < target:
-            self.sample = advance(demand, period, on)
+            self._truth, self._readings = advance(demand, period, on)
             self._sim_ns += grid
+        self._sample = None
         self._values = None
+
+    @property
+    def sample(self) -> PlantSample:
+        """The plant's sample now (built when asked: the per-cycle path reads the plant's lists)."""
+        if self._sample is None:
+            self._sample = self.plant.sample_of(self._truth, self._readings)
+        return self._sample
+
+    @sample.setter
+    def sample(self, sample: PlantSample) -> None:
+        self._sample = sample
+        truth = list(sample.truth)
+        truth[9] = float(truth[9])
+        self._truth, self._readings = truth, tuple(sample.sensors)
+        r = READING_INDEX["x"]
+        self.plant.values[r:r + 4] = self._readings  # what the source kernels read until the next advance
 
     # -- transmission -----------------------------------------------------------------
     def quantities(self) -> dict[str, float]:
         """The sensor and truth quantities of the current sample (SI), sensor faults applied."""
         if self._values is None:
-            s, truth = self.sample.sensors, self.sample.truth
-            self._values = {"clutch_position": s.x, "chamber_pressure": s.p2, "supply_pressure": s.ps,
-                            "valve_current": s.i, "true_position": truth.x, "true_velocity": truth.v,
-                            "line_pressure": truth.p1, "true_chamber_pressure": truth.p2,
-                            "spool_position": truth.xv, "valve_flow": truth.q1, "actuator_flow": truth.q2,
-                            "true_coil_current": truth.i}
+            s, o = self._readings, self._truth  # (x, p2, ps, i) and Truth's order
+            self._values = {"clutch_position": s[0], "chamber_pressure": s[1], "supply_pressure": s[2],
+                            "valve_current": s[3], "true_position": o[0], "true_velocity": o[1],
+                            "line_pressure": o[2], "true_chamber_pressure": o[3], "spool_position": o[4],
+                            "valve_flow": o[6], "actuator_flow": o[7], "true_coil_current": o[8]}
         return self._values
 
     def _compose(self, name: str, now_ns: int) -> dict[str, float] | None:
         if name == "PLANT_STATUS":
             return self._status()
-        values = self._values if self._values is not None else self.quantities()
         if name in self._sensor_set:
             missing = self.plant.frames_missing
             if missing and any(self.mapping.binding(CHANNEL_QUANTITY[c]).message == name for c in missing
@@ -198,11 +223,15 @@ class PlantNode(NodeABC):
                 return None
             if self.fault == _FREEZE:
                 self._freeze_counter(name)
-            invalid = self._invalid_on and [(q, w) for q, w in self._invalid_writers[name] if math.isnan(values[q])]
-            if invalid:  # a NaN reading goes out as its signal's invalid raw (written in _mangle)
-                values = {**values, **{q: sum(self.mapping.decoder(name).limits[q]) / 2 for q, _ in invalid}}
-                self._invalid_now = [w for _, w in invalid]
-        return values
+            if self._invalid_on:
+                values = self._values if self._values is not None else self.quantities()
+                invalid = [(q, w) for q, w in self._invalid_writers[name] if math.isnan(values[q])]
+                if invalid:  # a NaN reading goes out as its signal's invalid raw (written in _mangle)
+                    self._invalid_now = [w for _, w in invalid]
+                    return {**values, **{q: sum(self.mapping.decoder(name).limits[q]) / 2 for q, _ in invalid}}
+        if self.tx[name].source is not None:
+            return self.plant.values  # the quantities where PLANT_VALUE_INDEX says (packed by the source kernel)
+        return self._values if self._values is not None else self.quantities()
 
     def _freeze_e2e(self, frozen: bool) -> None:
         """SENSOR_COUNTER_FREEZE through the E2E senders' own freeze: their counter repeats, the CRC stays valid."""

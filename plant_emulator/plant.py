@@ -68,6 +68,10 @@ class SimResult(NamedTuple):
 
 
 _MODES = {-1.0: Mode.SLIP_BACKWARD, 0.0: Mode.STICK, 1.0: Mode.SLIP_FORWARD}
+_R0 = K.N_OUT  #: where the readings start in Plant.values
+#: where each reading and each truth signal sits in ``Plant.values`` (by Measured's and Truth's field names)
+READING_INDEX = {"x": _R0, "p2": _R0 + 1, "ps": _R0 + 2, "i": _R0 + 3}
+TRUTH_INDEX = {"x": 0, "v": 1, "p1": 2, "p2": 3, "xv": 4, "vv": 5, "q1": 6, "q2": 7, "i": 8}
 _I_LIMIT = 1e6  # [A]; anything beyond is a caller bug, not a current demand
 _tuple_new = tuple.__new__  # builds the NamedTuples without their Python-level __new__
 #: fault-block entries whose being non-zero means the kernel's fault branches must run
@@ -96,7 +100,10 @@ class Plant:
         self._h = config.h
         self._ps = config.ps
         self._state = np.zeros(self._packed.n_state)
-        self._out = np.zeros(K.N_OUT)
+        #: the truth (Truth's order, the mode as its float code) then the readings (x, p2, ps, i) of the last
+        #: sample, in one array: what the CAN node's compiled encoders read (READING_INDEX, TRUTH_INDEX)
+        self.values = np.zeros(K.N_OUT + 4)
+        self._out = self.values[:K.N_OUT]  # a view: the kernel writes the truth in place
         self._acc = np.zeros(K.N_ACC)
         self._sensors = SensorBank(sensors)
         self._last_duration = -1.0
@@ -372,6 +379,13 @@ class Plant:
         Raises:
             ValueError: duration not a multiple of h, or a non-finite demand.
         """
+        o, meas = self.advance_values(i_demand, duration_s, driver_on)
+        o[9] = _MODES[o[9]]
+        return _tuple_new(PlantSample, (self._steps * self._h, _tuple_new(Measured, meas), _tuple_new(Truth, o)))
+
+    def advance_values(self, i_demand: float, duration_s: float, driver_on: bool = True) -> tuple[list, tuple]:
+        """:meth:`advance` without the sample's tuples (the CAN node's per-cycle path): the truth as a
+        list in ``Truth``'s order (the mode as its float code) and the readings (x, p2, ps, i)."""
         n = self._last_steps if duration_s == self._last_duration else self.steps_for(duration_s)
         if not -_I_LIMIT < i_demand < _I_LIMIT:  # also rejects NaN
             raise ValueError(f"i_demand: expected a finite current, got {i_demand!r}")
@@ -381,13 +395,20 @@ class Plant:
         if self._ps_ramp:
             self._ps = float(self._p[K.P_PS])
         o = self._out.tolist()
-        o[9] = _MODES[o[9]]
-        truth = _tuple_new(Truth, o)
         if self._sensors.passthrough:
-            meas = _tuple_new(Measured, (o[0], o[3], self._ps, o[8]))
+            meas = (o[0], o[3], self._ps, o[8])
         else:
             meas = self._sensors.measure((o[0], o[3], self._ps, o[8]), duration_s, self._steps * self._h)
-        return _tuple_new(PlantSample, (self._steps * self._h, meas, truth))
+        v = self.values
+        v[_R0], v[_R0 + 1], v[_R0 + 2], v[_R0 + 3] = meas
+        return o, meas
+
+    def sample_of(self, o: list, meas: tuple) -> PlantSample:
+        """The sample of what :meth:`advance_values` returned (at the plant's time now)."""
+        truth = list(o)
+        truth[9] = _MODES[truth[9]]
+        return _tuple_new(PlantSample, (self._steps * self._h, _tuple_new(Measured, tuple(meas)),
+                                        _tuple_new(Truth, truth)))
 
     def simulate(self, i_demand_of_t: Callable[[float], float], t_end: float,
                  frame_period: float) -> SimResult:

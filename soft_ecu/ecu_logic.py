@@ -35,6 +35,7 @@ import numpy as np
 from hil_common.enums import EcuState, FaultCode, ShiftCommand
 from hil_common.shift import KIND_OF_COMMAND, OPEN_FRACTION, SETTLE_FRACTION
 from soft_ecu.control_kernel import law_names
+from soft_ecu.control_layout import O_P2_REF, O_SAT
 from soft_ecu.controller import ClutchController
 from soft_ecu.design_model import DesignModel
 from soft_ecu.diagnostics import CONTROLLED_CLOSE_CODES, CONTROLLED_CLOSE_T_S, SUPPLY_LOW_PA  # noqa: F401 (re-exported)
@@ -47,6 +48,7 @@ MIN_SHIFT_TIME_S = 0.05
 MAX_SHIFT_TIME_S = 10.0
 E2E_ERRORS_TO_FAULT = 3
 SETTLE_TAIL_FRACTION = SETTLE_FRACTION
+_FAULT = EcuState.FAULT
 #: the control laws a ClutchEcu can run: the paper's (docs/model.md 7.7) and the enhanced one (issue 14)
 CONTROLLERS = tuple(law_names())
 
@@ -235,7 +237,8 @@ class ClutchEcu:
             return 0.0
         if shift is None:
             return self.hold_ref
-        return shift.reference.sample(shift.elapsed(t))[0]
+        reference = shift.reference
+        return float(reference.xvaj[reference.index(shift.elapsed(t)), 0])  # reference.sample(...)[0]
 
     @property
     def x_ref(self) -> float:
@@ -244,8 +247,9 @@ class ClutchEcu:
 
     @property
     def p2_ref(self) -> float:
-        return self.controller.signals.p2_ref if self.state != EcuState.FAULT else 0.0
+        # the controller's signals, read from its output array (controller.signals.p2_ref, without the layers)
+        return float(self.controller._out[O_P2_REF]) if self.state != _FAULT else 0.0
 
     @property
     def saturated(self) -> bool:
-        return bool(self.controller.signals.saturated) and self.state != EcuState.FAULT
+        return bool(self.controller._out[O_SAT]) and self.state != _FAULT

@@ -101,7 +101,7 @@ def test_every_bound_message_packs_as_the_generated_code(key, name):
     for _ in range(300):
         values = {b.quantity.name: _value(rng, b, python.limits.get(b.quantity.name)) for b in python.bindings}
         signals = {s: rng.choice([0, 1, 3, -1, 1e9]) for s in own} or None
-        python._kernels[tuple(signals or ())] = False  # the generated Python path
+        python._kernels[tuple(signals or ())] = python._plain_kernel = False  # the generated Python path
         assert python.encode_clipped(values, None, signals) == compiled.encode_clipped(values, None, signals)
     # the kernel carries every classic frame of the suite's mappings; wider CAN FD frames keep the generated code
     assert bool(compiled._kernels[tuple(signals or ())]) == (spec.length <= 8)
