@@ -161,7 +161,23 @@ class EmbeddedChannel:
     def transmit(self, sender: "EmbeddedBus", msg: can.Message) -> None:
         with self.lock:
             self.frames_sent += 1
-            frame = share(msg, self._time if self._time is not None else self._clock(), self.name, True)
+            # share(msg, now, self.name, True), inline: this runs for every frame sent
+            frame = _new(_Unsealed)
+            t = self._time
+            frame.timestamp = t if t is not None else self._clock()
+            frame.arbitration_id = int(msg.arbitration_id)
+            frame.is_extended_id = bool(msg.is_extended_id)
+            frame.is_remote_frame = bool(msg.is_remote_frame)
+            frame.is_error_frame = bool(msg.is_error_frame)
+            frame.channel = self.name
+            frame.dlc = int(msg.dlc)
+            data = msg.data
+            frame.data = bytes(data) if data is not None else b""
+            frame.is_fd = bool(msg.is_fd)
+            frame.is_rx = True
+            frame.bitrate_switch = bool(msg.bitrate_switch)
+            frame.error_state_indicator = bool(msg.error_state_indicator)
+            _set(frame, "__class__", SharedFrame)
             if self.faults is not None:  # a fault layer decides; it forwards what it lets through
                 self.faults.on_send(frame, sender)
                 return
@@ -250,7 +266,8 @@ class EmbeddedBus(can.BusABC):
         """
         if self._is_shutdown:
             raise CanOperationError(f"{self.channel_info}: the handle is shut down")
-        n = len(msg.data) if msg.data is not None else 0
+        data = msg.data
+        n = len(data) if data is not None else 0
         if msg.is_fd:
             if not self.fd:
                 raise CanOperationError(f"{self.channel_info}: a CAN FD frame on a classic handle (open it with fd=True)")

@@ -188,7 +188,7 @@ class TxStats:
     @property
     def values_clipped(self) -> int:
         c = self.clipped
-        return c.total_count if isinstance(c, Tally) else sum(c.values())
+        return c.total_count if type(c) is Tally else _total(c)
 
 
 class RateLimitedLog:

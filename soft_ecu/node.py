@@ -51,6 +51,7 @@ DEFAULT_SENSOR_TIMEOUT_FACTOR = 10.0
 NEEDED_SENSORS = ("clutch_position", "chamber_pressure", "supply_pressure")
 #: the bench's own counts the project's ECU_STATUS carries (not quantities: the soft ECU fills them itself)
 _OWN_COUNTS = {"EcuFramesRejected": 15, "EcuValuesClipped": 7}
+_MAX_REJECTED, _MAX_CLIPPED = _OWN_COUNTS["EcuFramesRejected"], _OWN_COUNTS["EcuValuesClipped"]
 #: the codes the per-sample path uses, as module constants (an enum's attribute costs a lookup)
 _NO_FAULT, _ON, _OFF, _YES, _NO = FaultCode.NONE, DriverEnable.ON, DriverEnable.OFF, NoYes.YES, NoYes.NO
 _FAULT_STATE, _INIT_STATE = EcuState.FAULT, EcuState.INIT
@@ -174,8 +175,9 @@ class EcuNode(NodeABC):
     def _own_signals(self, name: str) -> dict[str, float] | None:
         if name not in self._counted_set:
             return None
-        return {"EcuFramesRejected": min(self.frames_rejected, _OWN_COUNTS["EcuFramesRejected"]),
-                "EcuValuesClipped": min(self.values_clipped, _OWN_COUNTS["EcuValuesClipped"])}
+        rejected, clipped = self.rx_stats.rejected, self.tx_stats.values_clipped
+        return {"EcuFramesRejected": rejected if rejected < _MAX_REJECTED else _MAX_REJECTED,
+                "EcuValuesClipped": clipped if clipped < _MAX_CLIPPED else _MAX_CLIPPED}
 
     def _check(self, name: str, values: dict[str, float]) -> str | None:
         if name in self.request_messages and values.get("shift_command") == UNMAPPED:
