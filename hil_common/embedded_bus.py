@@ -281,6 +281,8 @@ class EmbeddedBus(can.BusABC):
         """The next frame that passes the filters, waiting up to ``timeout`` s (None: for ever)."""
         queue = self._queue
         filtered = self._filters is not None
+        if queue and not filtered:  # the lockstep and node loops' case: a frame waits, no filter
+            return queue.popleft()
         deadline = None
         while True:
             if queue:

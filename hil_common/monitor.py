@@ -149,8 +149,15 @@ class MessageMonitor:
         """Record one frame; returns its AUTOSAR E2E check status (OK for unprotected messages)."""
         self.frames += 1
         last = self.last_frame_ts_ns
-        if last is not None:
-            self.cycle.add_ns(frame_ts_ns - last)
+        if last is not None:  # self.cycle.add_ns(frame_ts_ns - last), inline: this runs for every frame
+            c, dt = self.cycle, frame_ts_ns - last
+            c.count += 1
+            c.sum_ns += dt
+            c.sumsq_ns += dt * dt
+            if c.min_ns is None or dt < c.min_ns:
+                c.min_ns = dt
+            if dt > c.max_ns:
+                c.max_ns = dt
         else:
             self.first_frame_ts_ns = frame_ts_ns
         self.last_frame_ts_ns = frame_ts_ns
