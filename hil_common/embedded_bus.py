@@ -159,7 +159,9 @@ class EmbeddedChannel:
 
     # -- frames --------------------------------------------------------------------------
     def transmit(self, sender: "EmbeddedBus", msg: can.Message) -> None:
-        with self.lock:
+        lock = self.lock
+        lock.acquire()  # not `with`: acquire and release cost half as much (measured), per frame
+        try:
             self.frames_sent += 1
             # share(msg, now, self.name, True), inline: this runs for every frame sent
             frame = _new(_Unsealed)
@@ -193,6 +195,8 @@ class EmbeddedChannel:
                     handle._queue.append(frame)
                     if handle._waiting:
                         handle._wake.set()
+        finally:
+            lock.release()
 
     def forward(self, frame: SharedFrame, sender: "EmbeddedBus") -> None:
         """What a fault layer lets through: onto the wire model, or delivered (under the lock)."""

@@ -475,7 +475,7 @@ class NodeABC(abc.ABC):
         name = entry.name
         encoder = entry.encoder
         if type(values) is _ndarray:  # the node's own value array, packed by the entry's source kernel
-            data, clipped = encoder.encode_array(entry.source, values)
+            data, clipped = encoder._encode_kernel(entry.source, values, None)  # encode_array
         elif encoder is not None:
             page = None
             if entry.pages:
