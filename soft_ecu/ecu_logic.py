@@ -48,7 +48,7 @@ MIN_SHIFT_TIME_S = 0.05
 MAX_SHIFT_TIME_S = 10.0
 E2E_ERRORS_TO_FAULT = 3
 SETTLE_TAIL_FRACTION = SETTLE_FRACTION
-_FAULT = EcuState.FAULT
+_FAULT, _INIT, _NO_FAULT = EcuState.FAULT, EcuState.INIT, FaultCode.NONE
 #: the control laws a ClutchEcu can run: the paper's (docs/model.md 7.7) and the enhanced one (issue 14)
 CONTROLLERS = tuple(law_names())
 
@@ -186,16 +186,18 @@ class ClutchEcu:
             degraded: a CONTROLLED_CLOSE or DEGRADED diagnostic that holds now: new OPEN and
                 FULL_SHIFT requests are refused (and the clutch closed, for CONTROLLED_CLOSE).
         """
-        supply_low = self.state not in (EcuState.INIT, EcuState.FAULT) and ps_m < SUPPLY_LOW_PA
-        if sensor_fault != FaultCode.NONE or supply_low:
-            self._enter_fault(sensor_fault if sensor_fault != FaultCode.NONE else FaultCode.SUPPLY_LOW)
-        if self.state == EcuState.INIT:
+        # the enum members as module constants (_INIT, _FAULT, _NO_FAULT): an enum's attribute costs a lookup
+        state = self.state
+        supply_low = state != _INIT and state != _FAULT and ps_m < SUPPLY_LOW_PA
+        if sensor_fault != _NO_FAULT or supply_low:
+            self._enter_fault(sensor_fault if sensor_fault != _NO_FAULT else FaultCode.SUPPLY_LOW)
+        if self.state == _INIT:
             self.state = EcuState.ENGAGED
         if degraded != self.degraded:
             self._degrade(t, degraded)
         if self._pending is not None:
-            self._serve_pending(t, sensor_fault != FaultCode.NONE or ps_m < SUPPLY_LOW_PA)
-        if self.state == EcuState.FAULT:
+            self._serve_pending(t, sensor_fault != _NO_FAULT or ps_m < SUPPLY_LOW_PA)
+        if self.state == _FAULT:
             self.driver_enable, self.i_out = False, 0.0
             return self.i_out
         rows, k = self._reference(t)
