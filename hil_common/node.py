@@ -17,6 +17,7 @@ from __future__ import annotations
 import abc
 import logging
 from collections import Counter
+from collections.abc import Mapping as Mapping_
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -60,7 +61,7 @@ class TxEntry:
     #: serialises a frame when it is sent: python-can's interfaces and the embedded bus all do)
     msg: can.Message | None = None
     #: a compiled encoder reading the sender's own value array (FrameEncoder.source_kernel): when the
-    #: node's _compose returns that array instead of a dict, the frame is packed from it
+    #: node's _compose returns that array as ArrayQuantities, the frame is packed from it
     source: object | None = None
 
     def __post_init__(self):
@@ -110,6 +111,27 @@ class RxEntry:
 
     def out_of_range(self, values: dict[str, float]) -> str | None:
         return self.decoder.out_of_range(values) if self.decoder is not None else self.codec.out_of_range(values)
+
+
+class ArrayQuantities(Mapping_):
+    """A node's quantities held in one float array, read by name: what a node's ``_compose`` may return
+    instead of a dict. The frames whose entry has a source kernel (``TxEntry.source``, made for the same
+    array) are packed from the array in one compiled call, without a dict or a gather."""
+
+    __slots__ = ("array", "index")
+
+    def __init__(self, array: np.ndarray, index: dict[str, int]):
+        self.array = array
+        self.index = index  #: quantity -> its place in ``array``
+
+    def __getitem__(self, name: str) -> float:
+        return float(self.array[self.index[name]])
+
+    def __iter__(self):
+        return iter(self.index)
+
+    def __len__(self) -> int:
+        return len(self.index)
 
 
 class Tally(Counter):
@@ -474,8 +496,8 @@ class NodeABC(abc.ABC):
     def _send_entry(self, entry: TxEntry, values: dict[str, float], now_ns: int, clip: bool) -> can.Message:
         name = entry.name
         encoder = entry.encoder
-        if type(values) is _ndarray:  # the node's own value array, packed by the entry's source kernel
-            data, clipped = encoder._encode_kernel(entry.source, values, None)  # encode_array
+        if type(values) is ArrayQuantities and entry.source is not None:  # packed from the node's array
+            data, clipped = encoder._encode_kernel(entry.source, values.array, None)  # encode_array
         elif encoder is not None:
             page = None
             if entry.pages:
@@ -555,7 +577,6 @@ class NodeABC(abc.ABC):
 _EXTENDED = 1 << 31  #: bit 31 of a frame key: an extended identifier (29 bits) in one int with the standard ones
 _OK, _OKSOMELOST = E2ECheckStatus.OK, E2ECheckStatus.OKSOMELOST  #: the statuses whose data may be used
 _STATUS_MASK, _FLAGS = STATUS_MASK, F_OUT_OF_RANGE | F_UNMAPPED
-_ndarray = np.ndarray
 
 
 def _frame_key(frame_id: int, extended: bool) -> int:
@@ -568,4 +589,4 @@ def _reject_unknown(option: str, given: dict, known) -> None:
         raise ValueError(must_be(option, f"keyed by messages of this node ({sorted(known)})", unknown))
 
 
-__all__ = ["NodeABC", "Phase", "RxEntry", "RxStats", "TxEntry", "TxStats", "RateLimitedLog", "EncodeError"]
+__all__ = ["ArrayQuantities", "NodeABC", "Phase", "RxEntry", "RxStats", "TxEntry", "TxStats", "RateLimitedLog", "EncodeError"]

@@ -35,7 +35,7 @@ from hil_common.e2e_profiles import E2ECheckStatus
 from hil_common.enums import ConfigState, DriverEnable, DriverState, HysteresisMode, Pipeline, PlantFault, preset_name
 from hil_common.errors import must_be
 from hil_common.mapping import Mapping
-from hil_common.node import NodeABC, Phase
+from hil_common.node import ArrayQuantities, NodeABC, Phase
 from hil_common.quantities import COMMANDS, SENSORS, TRUTH
 from plant_emulator.config import PlantConfig
 from plant_emulator.fault_frames import (CHANNEL_QUANTITY, FaultRequest, fault_request, fault_type_of,
@@ -159,6 +159,7 @@ class PlantNode(NodeABC):
         config.check_frame_period(self.grid_ns * 1e-9)
         self.config = config
         self.plant = Plant(config, self.sensor_config)
+        self._array_quantities = ArrayQuantities(self.plant.values, PLANT_VALUE_INDEX)
         self.plant.advance(self.plant.i_rest, config.h)  # load the compiled kernel now, not on the first frame
         self.plant.reset()
         self._sim_ns = 0
@@ -230,7 +231,7 @@ class PlantNode(NodeABC):
                     self._invalid_now = [w for _, w in invalid]
                     return {**values, **{q: sum(self.mapping.decoder(name).limits[q]) / 2 for q, _ in invalid}}
         if self.tx[name].source is not None:
-            return self.plant.values  # the quantities where PLANT_VALUE_INDEX says (packed by the source kernel)
+            return self._array_quantities  # Plant.values by name (packed by the source kernel)
         return self._values if self._values is not None else self.quantities()
 
     def _freeze_e2e(self, frozen: bool) -> None:
