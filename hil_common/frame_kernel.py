@@ -14,9 +14,9 @@ the same order, so the frames are bit-identical: ``round((v - offset) / scale)``
 ``round`` rounds half to even, as ``np.rint``) to pack, ``gain * (raw * scale + offset) + offset`` to
 unpack; ``tests/test_frame_kernel.py`` compares the two paths on every message of the catalogues.
 
-The kernels carry frames of up to 8 bytes whose signals have finite ranges that fit 62 bits
-(every message of the project's catalogues); anything else keeps the generated Python path
-(:func:`encode_table`/:func:`decode_table` return None). E2E: profile 1 only (the project's
+The kernels carry frames of up to 8 bytes whose signals have finite ranges and values that a
+float64 holds exactly (every classic frame of the suite's catalogues); anything else keeps the
+generated Python path (:func:`carried` says which). E2E: profile 1 only (the project's
 catalogues), computed here because the library's per-call cost was the problem (above); the CRC is
 the library's CRC-8 (polynomial 0x1D, start 0, no final XOR, over the data ID bytes of the mode,
 then every byte but the CRC's), checked against ``e2e.p01`` in the tests. Other profiles keep the
@@ -34,7 +34,7 @@ from hil_common.fastcodec import FieldLayout
 
 MAX_BYTES = 8
 MAX_SIGNALS = 62  #: signals per message (the clipped mask is one int64)
-_MAX_RAW = float(1 << 62)
+_EXACT_BITS, _EXACT = 52, float(1 << 53)  #: integers below 2**53 are exact in a float64
 
 # A layout is one float64 array: row 0 the header (H_*), then one row per signal (E_* to encode, D_* to
 # decode), then, for decoding, the enumerations' (ECU value, bench code) pairs, one per row. One
@@ -244,14 +244,16 @@ def check_frame(data, layout, state, out):
 
 
 def _fits(f: FieldLayout) -> bool:
-    """True when the kernels carry the field exactly (its raw values and range within 62 bits)."""
-    if f.length > 62 or not (math.isfinite(f.minimum) and math.isfinite(f.maximum)):
+    """True when the kernels carry the field exactly: a finite range, and every raw value and every
+    physical value it decodes to an integer a float64 holds exactly (what makes the float arithmetic
+    here equal to the generated code's, which is exact integer arithmetic for integer scales)."""
+    if f.length > _EXACT_BITS or not (math.isfinite(f.minimum) and math.isfinite(f.maximum)):
         return False
-    for bound in (f.minimum, f.maximum):
-        raw = bound if f.identity else (bound - f.offset) / f.scale
-        if not abs(raw) < _MAX_RAW:
-            return False
-    return True
+    scale, offset = (1, 0) if f.identity else (f.scale, f.offset)
+    if not (1 << f.length) * abs(scale) + abs(offset) < _EXACT:
+        return False
+    # what the encoder rounds: a value clipped to the declared range, which may exceed the signal's bits
+    return all(abs((bound - offset) / scale) < _EXACT for bound in (f.minimum, f.maximum))
 
 
 def encode_row(f: FieldLayout, conv_offset: float = 0.0, conv_gain: float = 1.0, convert: bool = False,
