@@ -291,3 +291,20 @@ def carried(fields: list[FieldLayout], length: int) -> bool:
 
 def layout(header: list, rows: list[list]) -> np.ndarray:
     return np.array([header] + rows, dtype=np.float64).reshape(1 + len(rows), COLS)
+
+
+_warm = False
+
+
+def warm_up() -> None:
+    """Run both kernels once on scratch frames (with the argument types of the nodes' calls), so that
+    they are compiled, or loaded from numba's cache, when a node is built rather than at its first frame."""
+    global _warm
+    if _warm:
+        return
+    lay = layout(header_row(2, None, 1), [encode_row(FieldLayout("s", False, 0, 8, False, True, 1, 0, 0.0, 255.0))])
+    lay[0, H_PROFILE], lay[0, H_E2E_LENGTH], lay[0, H_MODULO], lay[0, H_MAX_DELTA] = 1.0, 2.0, 15.0, 14.0
+    buf = np.zeros(2, np.uint8)
+    encode_frame(np.zeros(1), lay, buf, np.zeros(2, np.int64))
+    check_frame(buf.tobytes(), lay, np.array([-1, 0, 0], np.int64), np.zeros(1))
+    _warm = True

@@ -30,7 +30,7 @@ from hil_common.contract import cycle_time_s, messages_received_by, messages_sen
 from hil_common.e2e import E2EConfig
 from hil_common.e2e_profiles import E2ECheckStatus, E2ESender
 from hil_common.errors import DecodeError, E2EError, EncodeError, must_be
-from hil_common.frame_kernel import F_OUT_OF_RANGE, F_UNMAPPED, STATUS_MASK
+from hil_common.frame_kernel import F_OUT_OF_RANGE, F_UNMAPPED, STATUS_MASK, warm_up
 from hil_common.frame_kernel import check_frame as _check_frame
 from hil_common.mapping import Mapping, MessageSpec, project_mapping
 from hil_common.monitor import DEFAULT_TIMEOUT_FACTOR, MessageMonitor
@@ -282,6 +282,7 @@ class NodeABC(abc.ABC):
         rx_periods: dict[str, float | None] | None = None,
         timeout_factor: float = DEFAULT_TIMEOUT_FACTOR,
     ):
+        warm_up()  # the frame kernels compiled (or loaded from numba's cache) before the node's first frame
         self.bus = bus
         self.mapping = mapping or project_mapping()
         self.codec = codec or Codec()
