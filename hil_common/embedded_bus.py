@@ -159,9 +159,27 @@ class EmbeddedChannel:
 
     # -- frames --------------------------------------------------------------------------
     def transmit(self, sender: "EmbeddedBus", msg: can.Message) -> None:
-        with self.lock:
+        lock = self.lock
+        lock.acquire()  # not `with`: acquire and release cost half as much (measured), per frame
+        try:
             self.frames_sent += 1
-            frame = share(msg, self._time if self._time is not None else self._clock(), self.name, True)
+            # share(msg, now, self.name, True), inline: this runs for every frame sent
+            frame = _new(_Unsealed)
+            t = self._time
+            frame.timestamp = t if t is not None else self._clock()
+            frame.arbitration_id = int(msg.arbitration_id)
+            frame.is_extended_id = bool(msg.is_extended_id)
+            frame.is_remote_frame = bool(msg.is_remote_frame)
+            frame.is_error_frame = bool(msg.is_error_frame)
+            frame.channel = self.name
+            frame.dlc = int(msg.dlc)
+            data = msg.data
+            frame.data = bytes(data) if data is not None else b""
+            frame.is_fd = bool(msg.is_fd)
+            frame.is_rx = True
+            frame.bitrate_switch = bool(msg.bitrate_switch)
+            frame.error_state_indicator = bool(msg.error_state_indicator)
+            _set(frame, "__class__", SharedFrame)
             if self.faults is not None:  # a fault layer decides; it forwards what it lets through
                 self.faults.on_send(frame, sender)
                 return
@@ -177,6 +195,8 @@ class EmbeddedChannel:
                     handle._queue.append(frame)
                     if handle._waiting:
                         handle._wake.set()
+        finally:
+            lock.release()
 
     def forward(self, frame: SharedFrame, sender: "EmbeddedBus") -> None:
         """What a fault layer lets through: onto the wire model, or delivered (under the lock)."""
@@ -250,7 +270,8 @@ class EmbeddedBus(can.BusABC):
         """
         if self._is_shutdown:
             raise CanOperationError(f"{self.channel_info}: the handle is shut down")
-        n = len(msg.data) if msg.data is not None else 0
+        data = msg.data
+        n = len(data) if data is not None else 0
         if msg.is_fd:
             if not self.fd:
                 raise CanOperationError(f"{self.channel_info}: a CAN FD frame on a classic handle (open it with fd=True)")
@@ -264,6 +285,8 @@ class EmbeddedBus(can.BusABC):
         """The next frame that passes the filters, waiting up to ``timeout`` s (None: for ever)."""
         queue = self._queue
         filtered = self._filters is not None
+        if queue and not filtered:  # the lockstep and node loops' case: a frame waits, no filter
+            return queue.popleft()
         deadline = None
         while True:
             if queue:

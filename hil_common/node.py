@@ -17,10 +17,12 @@ from __future__ import annotations
 import abc
 import logging
 from collections import Counter
+from collections.abc import Mapping as Mapping_
 from dataclasses import dataclass, field
 from typing import ClassVar
 
 import can
+import numpy as np
 
 from hil_common.binding import FrameDecoder, FrameEncoder
 from hil_common.codec import Codec, MessageCodec
@@ -28,6 +30,8 @@ from hil_common.contract import cycle_time_s, messages_received_by, messages_sen
 from hil_common.e2e import E2EConfig
 from hil_common.e2e_profiles import E2ECheckStatus, E2ESender
 from hil_common.errors import DecodeError, E2EError, EncodeError, must_be
+from hil_common.frame_kernel import F_OUT_OF_RANGE, F_UNMAPPED, STATUS_MASK, warm_up
+from hil_common.frame_kernel import check_frame as _check_frame
 from hil_common.mapping import Mapping, MessageSpec, project_mapping
 from hil_common.monitor import DEFAULT_TIMEOUT_FACTOR, MessageMonitor
 from hil_common.phases import Phase  # noqa: F401  (the lockstep phases, re-exported where nodes import them)
@@ -56,6 +60,9 @@ class TxEntry:
     #: the frame handed to ``bus.send``, re-used for every frame of this message (a bus copies or
     #: serialises a frame when it is sent: python-can's interfaces and the embedded bus all do)
     msg: can.Message | None = None
+    #: a compiled encoder reading the sender's own value array (FrameEncoder.source_kernel): when the
+    #: node's _compose returns that array as ArrayQuantities, the frame is packed from it
+    source: object | None = None
 
     def __post_init__(self):
         self.msg = can.Message(arbitration_id=self.frame_id, is_extended_id=self.is_extended, is_fd=self.is_fd,
@@ -81,6 +88,12 @@ class RxEntry:
     decoder: FrameDecoder | None = None
     codec: MessageCodec | None = None
     fresh: bool = False  #: a frame was accepted since :meth:`NodeABC.take_fresh` last asked
+    #: the decoder's compiled check (E2E, decoding and ranges in one call), None: the Python path
+    kernel: object | None = None
+
+    def __post_init__(self):
+        if self.decoder is not None:
+            self.kernel = self.decoder.kernel
 
     @property
     def mapped(self) -> bool:
@@ -98,6 +111,27 @@ class RxEntry:
 
     def out_of_range(self, values: dict[str, float]) -> str | None:
         return self.decoder.out_of_range(values) if self.decoder is not None else self.codec.out_of_range(values)
+
+
+class ArrayQuantities(Mapping_):
+    """A node's quantities held in one float array, read by name: what a node's ``_compose`` may return
+    instead of a dict. The frames whose entry has a source kernel (``TxEntry.source``, made for the same
+    array) are packed from the array in one compiled call, without a dict or a gather."""
+
+    __slots__ = ("array", "index")
+
+    def __init__(self, array: np.ndarray, index: dict[str, int]):
+        self.array = array
+        self.index = index  #: quantity -> its place in ``array``
+
+    def __getitem__(self, name: str) -> float:
+        return float(self.array[self.index[name]])
+
+    def __iter__(self):
+        return iter(self.index)
+
+    def __len__(self) -> int:
+        return len(self.index)
 
 
 class Tally(Counter):
@@ -156,8 +190,12 @@ class RxStats:
     @property
     def rejected(self) -> int:
         """Every frame counted here."""
-        return (_total(self.unknown_ids) + _total(self.decode_errors) + _total(self.e2e_rejected)
-                + _total(self.out_of_range) + _total(self.refused))
+        try:  # Tallies keep their totals (the nodes report this every status frame)
+            return (self.unknown_ids.total_count + self.decode_errors.total_count + self.e2e_rejected.total_count
+                    + self.out_of_range.total_count + self.refused.total_count)
+        except AttributeError:  # a plain Counter put in place of a Tally
+            return (_total(self.unknown_ids) + _total(self.decode_errors) + _total(self.e2e_rejected)
+                    + _total(self.out_of_range) + _total(self.refused))
 
     def as_dict(self) -> dict[str, dict[str, int]]:
         return {k: dict(v) for k, v in vars(self).items()}
@@ -172,7 +210,7 @@ class TxStats:
     @property
     def values_clipped(self) -> int:
         c = self.clipped
-        return c.total_count if isinstance(c, Tally) else sum(c.values())
+        return c.total_count if type(c) is Tally else _total(c)
 
 
 class RateLimitedLog:
@@ -244,6 +282,7 @@ class NodeABC(abc.ABC):
         rx_periods: dict[str, float | None] | None = None,
         timeout_factor: float = DEFAULT_TIMEOUT_FACTOR,
     ):
+        warm_up()  # the frame kernels compiled (or loaded from numba's cache) before the node's first frame
         self.bus = bus
         self.mapping = mapping or project_mapping()
         self.codec = codec or Codec()
@@ -265,6 +304,7 @@ class NodeABC(abc.ABC):
         #: every (id, extended) of either catalogue: a frame there that this node does not consume is not unknown
         self._known = set(self.mapping.catalogue.by_key()) | {(m.frame_id, bool(m.is_extended_frame))
                                                                for m in self.codec.db.messages}
+        self._known_int = frozenset(_frame_key(fid, ext) for fid, ext in self._known)  #: the same by frame key
 
     # -- construction -------------------------------------------------------------------
     def _build_tx(self, periods: dict[str, float | None]) -> dict[str, TxEntry]:
@@ -336,6 +376,10 @@ class NodeABC(abc.ABC):
         ext = msg.is_extended_id
         entry = self._rx_by_int.get(msg.arbitration_id | _EXTENDED if ext else msg.arbitration_id)
         if entry is None or msg.is_error_frame or msg.is_remote_frame:
+            aid = msg.arbitration_id
+            if entry is None and not msg.is_error_frame and not msg.is_remote_frame and 0 <= aid < _EXTENDED and (
+                    (aid | _EXTENDED if ext else aid) in self._known_int):
+                return  # a message of the catalogues this node does not consume (e.g. another node's ack)
             key = (msg.arbitration_id, bool(ext))
             if key not in self._known or msg.is_error_frame or msg.is_remote_frame:
                 self.rx_stats.unknown_ids[hex(msg.arbitration_id) + ("x" if key[1] else "")] += 1
@@ -348,17 +392,36 @@ class NodeABC(abc.ABC):
             return
         if type(data) is not bytes:
             data = bytes(data)
-        status = entry.monitor.observe(arrival_ns, frame_ts_ns, data)
-        if status is not _OK and status is not _OKSOMELOST:
-            self.rx_stats.e2e_rejected[name] += 1
-            self._on_e2e_error(name, status, arrival_ns)
-            return
-        try:
-            values, problem = entry.checked(data)
-        except DecodeError as exc:
-            self.rx_stats.decode_errors[name] += 1
-            self._reject(name, "undecodable", str(exc), arrival_ns)
-            return
+        kernel = entry.kernel
+        if kernel is not None:  # E2E, decoding and ranges in one compiled call (hil_common.frame_kernel)
+            entry.monitor.observe(arrival_ns, frame_ts_ns)
+            code = _check_frame(data, kernel.layout, kernel.e2e_state, kernel.out)
+            e2e = entry.decoder.e2e
+            if e2e is not None:
+                if code & _STATUS_MASK:
+                    status = e2e.record(code & _STATUS_MASK)
+                    if status is not _OKSOMELOST:
+                        self.rx_stats.e2e_rejected[name] += 1
+                        self._on_e2e_error(name, status, arrival_ns)
+                        return
+                else:
+                    e2e.counters.ok += 1
+            if code & _FLAGS:  # a value out of range or without a bench name: the Python decoder names it
+                values, problem = entry.checked(data)
+            else:
+                values, problem = kernel.values_of(kernel.out), None
+        else:
+            status = entry.monitor.observe(arrival_ns, frame_ts_ns, data)
+            if status is not _OK and status is not _OKSOMELOST:
+                self.rx_stats.e2e_rejected[name] += 1
+                self._on_e2e_error(name, status, arrival_ns)
+                return
+            try:
+                values, problem = entry.checked(data)
+            except DecodeError as exc:
+                self.rx_stats.decode_errors[name] += 1
+                self._reject(name, "undecodable", str(exc), arrival_ns)
+                return
         if problem is not None:
             self.rx_stats.out_of_range[name] += 1
             self._reject(name, "out of range", problem, arrival_ns)
@@ -434,13 +497,17 @@ class NodeABC(abc.ABC):
     def _send_entry(self, entry: TxEntry, values: dict[str, float], now_ns: int, clip: bool) -> can.Message:
         name = entry.name
         encoder = entry.encoder
-        if encoder is not None:
+        if type(values) is ArrayQuantities and entry.source is not None:  # packed from the node's array
+            data, clipped = encoder._encode_kernel(entry.source, values.array, None)  # encode_array
+        elif encoder is not None:
             page = None
             if entry.pages:
                 page = entry.pages[entry.next_page]
                 entry.next_page = (entry.next_page + 1) % len(entry.pages)
             own = self._own_signals(name)
-            if clip:
+            if clip and own is None and page is None and encoder._plain_kernel:  # encode_clipped's compiled path
+                data, clipped = encoder._encode_kernel(encoder._plain_kernel, values, None)
+            elif clip:
                 data, clipped = encoder.encode_clipped(values, page, own)
             else:
                 data, clipped = encoder.encode(values, page, own), ()
@@ -510,6 +577,7 @@ class NodeABC(abc.ABC):
 
 _EXTENDED = 1 << 31  #: bit 31 of a frame key: an extended identifier (29 bits) in one int with the standard ones
 _OK, _OKSOMELOST = E2ECheckStatus.OK, E2ECheckStatus.OKSOMELOST  #: the statuses whose data may be used
+_STATUS_MASK, _FLAGS = STATUS_MASK, F_OUT_OF_RANGE | F_UNMAPPED
 
 
 def _frame_key(frame_id: int, extended: bool) -> int:
@@ -522,4 +590,4 @@ def _reject_unknown(option: str, given: dict, known) -> None:
         raise ValueError(must_be(option, f"keyed by messages of this node ({sorted(known)})", unknown))
 
 
-__all__ = ["NodeABC", "Phase", "RxEntry", "RxStats", "TxEntry", "TxStats", "RateLimitedLog", "EncodeError"]
+__all__ = ["ArrayQuantities", "NodeABC", "Phase", "RxEntry", "RxStats", "TxEntry", "TxStats", "RateLimitedLog", "EncodeError"]
