@@ -254,7 +254,7 @@ def demo() -> bool:
     if not all(r["passed"] for r in runs):
         print(f"  a run did not pass: {[r['status'] for r in runs]}")
     shares = demo_shares(best["cpu_s"])
-    print("  the tick loop's CPU per tick by taker (a run with a timer around each, the timers' cost taken off):")
+    print("  the tick loop's CPU per tick by taker (a run with a timer around each; the timers' own cost is in each figure):")
     for name, us in shares.items():
         print(f"    {name:<46} {us:6.1f} us")
     profile = cProfile.Profile()
@@ -267,11 +267,9 @@ def demo() -> bool:
 def demo_shares(untimed_cpu_s: float) -> dict[str, float]:
     """CPU per tick of each part of the lockstep demo's tick loop: the nodes' receive and step, the
     recorder (per frame, and its flushes, which write the ASC lines), and the rest (the scheduler,
-    the bus's delivery).
-
-    A run with a timer around each part; each timed call's own cost (the clock and the wrapper,
-    measured on a wrapped no-op) is taken off its part, and the rest is what the parts leave of
-    ``untimed_cpu_s``, the same run's tick loop without timers.
+    the bus's delivery), from a run with a timer around each part. The timers cost: the timed
+    run's total is printed beside ``untimed_cpu_s``, the same loop without them, and a timed
+    call's own cost (the clock and the wrapper, on a wrapped no-op) beside them.
     """
     import functools
 
@@ -313,10 +311,11 @@ def demo_shares(untimed_cpu_s: float) -> dict[str, float]:
         for cls, method, inner in saved:
             setattr(cls, method, inner)
     ticks = run["ticks"]
-    out = {key: (ns - calls[key] * per_call) / ticks / 1e3 for key, ns in sorted(spent.items())}
-    out["the rest (scheduler, bus)"] = untimed_cpu_s * 1e6 / ticks - sum(out.values())
-    out["total (the run without timers)"] = untimed_cpu_s * 1e6 / ticks
-    out["(a timed call's own cost, taken off)"] = per_call / 1e3
+    out = {key: ns / ticks / 1e3 for key, ns in sorted(spent.items())}
+    out["the rest (scheduler, bus)"] = run["cpu_s"] * 1e6 / ticks - sum(out.values())
+    out["total of the timed run"] = run["cpu_s"] * 1e6 / ticks
+    out["total of the run without timers"] = untimed_cpu_s * 1e6 / ticks
+    out[f"(timed calls per tick: {sum(calls.values()) / ticks:.1f}, each costing about)"] = per_call / 1e3
     return out
 
 
