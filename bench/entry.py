@@ -1,8 +1,12 @@
 """The ``clutch-bench`` console script: a Ctrl-C while the bench's modules are still loading ends
-quietly with the signal's status, like one at any later moment (:func:`bench.cli.main`)."""
+quietly with the signal's status, like one at any later moment (:func:`bench.cli.main`); python-can
+is imported without its MDF classes where the command does not need them (:mod:`bench.lean_import`);
+and the process ends without tearing the interpreter down (:func:`console`)."""
 
 from __future__ import annotations
 
+import atexit
+import os
 import signal
 import sys
 
@@ -17,3 +21,29 @@ def main() -> int:
         print("clutch-bench: stopped by SIGINT while starting", file=sys.stderr)
         return 128 + signal.SIGINT
     return cli_main()
+
+
+def console() -> None:
+    """The console script: :func:`main`, then the exit handlers, the standard streams flushed and
+    the process ended with main's status.
+
+    Everything a command writes is closed before it returns; what Python's own exit adds after the
+    exit handlers is freeing every module and object one by one, 0.3 s after a run (numba's and
+    LLVM's objects among them), for nothing. An exception (``--debug``) ends the normal way.
+    """
+    try:
+        code = main()
+    except SystemExit as exc:  # argparse's --help, --version and usage errors
+        code = exc.code
+    if code is None:
+        code = 0
+    elif not isinstance(code, int):
+        print(code, file=sys.stderr)
+        code = 1
+    atexit._run_exitfuncs()  # logging's shutdown, temporary folders, multiprocessing's own
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more can reach it
+            pass
+    os._exit(code)
