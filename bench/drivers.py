@@ -42,7 +42,10 @@ log = logging.getLogger(__name__)
 #: when FLUSH_PERIOD_S of wall time passed since its last flush (a flush is a system call: once per
 #: tick it cost more than the plant's model; every 50 ticks, a loop at 20x real time would flush every 2.5 ms)
 FLUSH_TICKS = 50
-FLUSH_PERIOD_S = 0.05  #: as the realtime loop flushes (its "flush log" task): at most this much wall time unflushed
+FLUSH_PERIOD_S = 0.05  #: at most this much wall time unflushed in lockstep
+#: realtime: the "flush log" task's period: a flush writes the ASC lines of the frames since the
+#: last (about 1.4 us a frame) in the loop's slack, which must hold it: 10 ms of frames is ~70 us
+FLUSH_PERIOD_REALTIME_S = 0.01
 BENCH_PERIOD_S = 1e-3  #: the bench node's step period in realtime (its events are on a 1 ms grid)
 #: the ACT phase's offset after the SENSE deadlines, as a fraction of the shortest node period: the
 #: ECU samples 250 us after the plant's 1 ms deadline, once the plant and bench have done their work
@@ -310,7 +313,7 @@ class RealtimeDriver:
         receivers = [(bench.bus, bench_taker(bench, recorder), bench.NAME)] + [node_receiver(n) for n in host.hosted]
         self.housekeeping = hk = Housekeeping([
             Task("stop flag", 0.01, lambda: hk.halt.set() if run.stop_event.is_set() else None),
-            Task("flush log", 0.05, recorder.flush),
+            Task("flush log", FLUSH_PERIOD_REALTIME_S, recorder.flush),
             Task("watch nodes", 0.05, self._watch),
             Task("progress", 0.1, run.progress),
         ])

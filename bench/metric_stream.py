@@ -27,7 +27,7 @@ import numpy as np
 
 from bench.plot_data import SHIFT_CURVES, PlotData
 from bench.recorder import EXTENDED, Frame
-from bench.shift_window import ShiftRecord, ShiftWindow
+from bench.shift_window import ShiftRecord, ShiftWindow, prepare_expected
 from hil_common.binding_codegen import UNMAPPED
 from hil_common.codec import Codec
 from hil_common.fastcodec import field_layout, supports
@@ -179,6 +179,7 @@ class RunAccumulator:
         self.plot_data = PlotData() if plots else None
         if self.plot_data is not None:
             self.plot_data.seen = self.seen
+        prepare_expected(scenario.shifts)
 
     # -- feeding -------------------------------------------------------------------------
     def add(self, frame: Frame) -> None:

@@ -13,6 +13,7 @@ and :func:`write_mf4` says so.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import logging
 from datetime import datetime
@@ -28,6 +29,7 @@ BUS_CHANNEL = 1  #: the channel number the ASC and BLF logs give the bench's bus
 MISSING = "asammdf is not installed (pip install 'clutch-hil-bench[mf4]')"
 
 
+@functools.lru_cache(maxsize=None)  # numpy parses the field strings on every call (30% of a small chunk's records)
 def record_dtype(data_bytes: int) -> np.dtype:
     """The ``CAN_DataFrame`` record of MDF 4 bus logging, ``data_bytes`` wide (8 for classic CAN)."""
     return np.dtype([

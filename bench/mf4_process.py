@@ -2,8 +2,8 @@
 
 asammdf (with pandas) costs about half a second to import and its appends cost CPU on the run's
 core. A ``run`` from the command line, which has not imported it (the CLI imports python-can
-without it: :mod:`bench.lean_import`), starts ``python -m bench.mf4_process`` when its recorder
-opens: the
+without it: :mod:`bench.lean_import`), and every realtime run (whose loop must not hold asammdf's
+appends, about 0.4 ms a chunk) start ``python -m bench.mf4_process`` when the recorder opens: the
 child imports asammdf on another core while the run sets up and goes. The recorder hands it
 chunks of frames as it did :class:`bench.mf4.MF4Stream`: this side packs them into MDF records
 (:func:`bench.mf4.frame_records`, numpy only) and a writer thread sends them down a pipe, so
@@ -43,12 +43,12 @@ SAVE_TIMEOUT_S = 120.0
 
 
 def open_mf4_writer(path: Path, dbc: Path | None = None, width: int = 8, *, child: bool = False):
-    """The run's MF4 writer: a child process when ``child`` and asammdf is not loaded here, else in-process.
+    """The run's MF4 writer: a child process when ``child``, else in this process.
 
     Returns an object with :class:`bench.mf4.MF4Stream`'s ``add``, ``save`` and ``close``, or
     None (and a warning) when asammdf is not installed.
     """
-    if not child or "asammdf" in sys.modules:
+    if not child:
         from bench.mf4 import open_mf4_stream
 
         return open_mf4_stream(path, dbc, width)

@@ -105,8 +105,8 @@ class RunOptions:
     #: callables handed every frame the recorder logs, in order, besides the run's metrics (live tools, tests)
     frame_sinks: tuple[Callable, ...] = ()
     plot_worker: bool = True  #: lockstep: draw the plots in a worker process started with the run
-    #: write bus.mf4 in a child process (bench.mf4_process) when asammdf is not loaded in this one
-    #: (the CLI's ``run``: the import and the appends stay off the run's core)
+    #: write bus.mf4 in a child process (bench.mf4_process): the CLI's ``run``, which has not imported
+    #: asammdf (the import and the appends stay off the run's core); realtime runs always do
     mf4_process: bool = False
 
 

@@ -56,10 +56,15 @@ from hil_common.textfile import LOG_LIMIT_BYTES, read_bytes
 LOG_NAME = "bus.asc"
 BLF_NAME = "bus.blf"
 PART = ".part"  #: the suffix of the BLF log while it is written
-#: frames kept pending before they go to the BLF and MF4 writers and the sinks: a lockstep run's
-#: chunks are large (fewer calls); a realtime run's small (the work spread thin over the loop)
-CHUNK_LOCKSTEP, CHUNK_REALTIME = 4096, 32
+#: frames kept pending before they go to the BLF and MF4 writers (and, in lockstep, to the sinks, as
+#: one chunk). In realtime the sinks (the run's metrics, whose chunk form has numpy's fixed costs)
+#: take each frame as it is logged instead, so that no chunk of that work lands on one deadline of
+#: the nodes' loop; the copies' chunks are large there too (their fixed cost paid rarely).
+CHUNK_LOCKSTEP, CHUNK_REALTIME = 4096, 64
 END_MARKER = "End TriggerBlock"
+#: realtime: python-can's BLF options for containers compressed in the nodes' loop: a quarter of its
+#: default size, zlib's fastest level (a default 128 KiB container took 4 ms to compress here)
+REALTIME_BLF = {"compression_level": 1, "max_container_size": 32 * 1024}
 #: a frame's flags in a :class:`FrameChunk`
 RX, EXTENDED, FD, BRS = 1, 2, 4, 8
 CHANNEL = 0  #: the channel the logs give the bench's bus (python-can's writers write it as 1)
@@ -225,8 +230,8 @@ class _BLFWriter(can.BLFWriter):
     and the writes release the GIL: about 1 us a frame off the caller's thread), a chunk at a time
     in order; the next chunk and :meth:`stop` wait for the one before (and raise its error)."""
 
-    def __init__(self, file, background: bool = False):
-        super().__init__(file)
+    def __init__(self, file, background: bool = False, **options):
+        super().__init__(file, **options)
         self._worker = ThreadPoolExecutor(1, thread_name_prefix="blf") if background else None
         self._in_flight: Future | None = None
 
@@ -324,8 +329,8 @@ class Recorder(can.Listener):
         sinks: callables handed every logged :class:`Frame`, in order (after it is in the log), or
             objects with ``add_chunk`` (the run's accumulator), handed each :class:`FrameChunk`.
         fd: the bus carries CAN FD frames (the MF4 records are 64 bytes wide, else 8).
-        mf4_process: write ``bus.mf4`` in a child process if asammdf is not loaded in this one
-            (:func:`bench.mf4_process.open_mf4_writer`).
+        mf4_process: write ``bus.mf4`` in a child process (:mod:`bench.mf4_process`); a realtime
+            run always does, so that its loop never waits for asammdf.
     """
 
     def __init__(self, run_dir: Path, *, lockstep: bool, log_epoch: datetime | None = None, sinks=(),
@@ -333,8 +338,12 @@ class Recorder(can.Listener):
         self.path = Path(run_dir) / LOG_NAME
         self.frames = 0  #: frames logged
         self.sinks = list(sinks)
-        #: per sink: its chunk call (an accumulator's ``add_chunk``) or None (handed Frame by Frame)
+        #: per sink: (its chunk call, or None) and (its Frame call, or None): :func:`_chunk_call`
         self._chunk_calls = [_chunk_call(sink) for sink in self.sinks]
+        #: realtime: every sink takes each frame as it is logged (see :data:`CHUNK_REALTIME`)
+        self._frame_calls = [] if lockstep else [frame_call for _, frame_call in self._chunk_calls]
+        if not lockstep:
+            self._chunk_calls = []
         self.notes: list[str] = []  #: trouble with a log copy (the ASC log is whole regardless)
         self.lockstep = lockstep
         self._new_columns()
@@ -363,7 +372,7 @@ class Recorder(can.Listener):
             raise OutputError(f"{self.path}: cannot write the bus log: {exc.strerror or exc}") from exc
         # the MF4 writer may be a child process that needs its start-up: it begins now, before the run
         self._mf4 = open_mf4_writer(self.path.with_name(MF4_NAME), dbc=Path(str(dbc_path())), width=64 if fd else 8,
-                                    child=mf4_process)
+                                    child=mf4_process or not lockstep)
 
     def start_clock(self) -> float:
         """Mark t = 0 of the log now; returns that instant in seconds since 1970 (the wall clock).
@@ -418,6 +427,11 @@ class Recorder(can.Listener):
             self._flags.append(flags)
             self._data.append(data)
             self.frames += 1
+            if self._frame_calls:  # realtime: the metrics take each frame now, not a chunk at once in the loop
+                frame = Frame(t, msg.arbitration_id, data, is_rx, bool(flags & EXTENDED), bool(flags & FD),
+                              bool(flags & BRS))
+                for call in self._frame_calls:
+                    call(frame)
             if len(self._data) >= self._chunk:
                 try:
                     self._hand_on()
@@ -457,18 +471,18 @@ class Recorder(can.Listener):
                 self._mf4 = None
         self._last_frame_t = float(chunk.t[-1])
         frames = None
-        for sink, chunk_call in zip(self.sinks, self._chunk_calls):
+        for chunk_call, frame_call in self._chunk_calls:
             if chunk_call is not None:
                 chunk_call(chunk)
                 continue
             if frames is None:
                 frames = chunk.frames()
             for f in frames:
-                sink(f)
+                frame_call(f)
 
     def _open_copies(self) -> None:
         self._blf_part = self.path.with_name(BLF_NAME + PART)
-        blf = _BLFWriter(str(self._blf_part), background=self.lockstep)
+        blf = _BLFWriter(str(self._blf_part), background=self.lockstep, **({} if self.lockstep else REALTIME_BLF))
         # frame offsets from t = 0 exactly, as in the ASC log (python-can subtracts this; it would
         # otherwise take the first frame's time cut to milliseconds)
         blf.start_timestamp = 0.0
@@ -521,8 +535,12 @@ class Recorder(can.Listener):
 
 
 def _chunk_call(sink):
-    """The chunk call of a sink that takes chunks (an object's ``add_chunk``); None for a callable handed Frame by Frame."""
-    return getattr(sink, "add_chunk", None)
+    """How a sink takes frames: (its ``add_chunk``, its ``add``) for an object that takes chunks
+    (the run's accumulator), else (None, the sink itself: a callable that takes one :class:`Frame`)."""
+    chunk_call = getattr(sink, "add_chunk", None)
+    if chunk_call is not None:
+        return chunk_call, sink.add
+    return None, sink
 
 
 @dataclass(frozen=True)

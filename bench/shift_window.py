@@ -59,6 +59,14 @@ def _expected(kind: str, T: float, x_start: float):
     return expected_shift(kind, T, x_start)
 
 
+def prepare_expected(steps) -> None:
+    """Compute the expected trajectories of a scenario's shifts (its ``ShiftStep`` list) now, before the
+    run: a realtime run would otherwise compute each (about 50 ms) in its loop, when the shift's
+    window closes."""
+    for step in steps:
+        _expected(step.command, step.T, X_OPEN if step.command == "close" else 0.0)
+
+
 class ShiftWindow:
     """The samples of one shift and its partial figures (see the module docstring)."""
 

@@ -144,3 +144,16 @@ def test_chunks_give_the_figures_and_plots_frame_by_frame_feeding_gives(monkeypa
     assert '"unmapped_values": {"ecu_state=9": 1, "fault_code=200": 2}' in expected
     assert '"unknown_ids": {"0x7ff": 2, "0x1234567x": 1}' in expected and '"wrong_length": {"ECU_STATUS": 1}' in expected
     assert got == expected
+
+
+def test_the_expected_trajectories_are_computed_when_the_accumulator_is_made():
+    """Not in a realtime run's loop when a shift's window closes (about 50 ms each)."""
+    from bench import shift_window
+    from bench.metric_stream import RunAccumulator
+    from bench.scenario import load
+
+    scenario = load("demo")
+    shift_window._expected.cache_clear()
+    RunAccumulator(scenario, timeout_factor=3.0)
+    cached = shift_window._expected.cache_info().currsize
+    assert cached == len({(s.command, s.T) for s in scenario.shifts}) > 0

@@ -110,3 +110,23 @@ def test_a_cli_run_writes_its_mf4_without_loading_asammdf(tmp_path):
     assert content["attachments"] == 1 and len(content["t"]) > 10000
     metrics = json.loads((run / "metrics.json").read_text())
     assert len(content["t"]) == metrics["log"]["frames"]
+
+
+def test_a_realtime_recorder_writes_its_mf4_in_a_child_and_hands_frames_on_one_by_one(tmp_path):
+    import can
+
+    from bench.recorder import Recorder
+
+    handed = []
+    recorder = Recorder(tmp_path, lockstep=False, sinks=[handed.append])
+    assert type(recorder._mf4).__name__ == "MF4Process"  # the loop never waits for asammdf
+    recorder.start_clock()
+    for k in range(300):
+        recorder.record(can.Message(arbitration_id=0x120 + k % 3, data=bytes([k % 256] * 4), is_extended_id=False),
+                        k * 1e-3, True)
+        assert len(handed) == k + 1  # each frame as it is logged, not a chunk later
+    recorder.close()
+    content = _content(tmp_path / "bus.mf4")
+    assert len(content["t"]) == 300 and np.array_equal(content["CAN_DataFrame.ID"], [0x120 + k % 3 for k in range(300)])
+    assert [f.t for f in handed] == [k * 1e-3 for k in range(300)]
+    assert len(list(can.BLFReader(str(tmp_path / "bus.blf")))) == 300
