@@ -40,6 +40,14 @@ from e2e import p01, p02, p04, p05, p06, p07, p11
 from hil_common.e2e import E2ECounters
 from hil_common.errors import E2EError
 
+#: the sender's state array (int64, :attr:`E2ESender.state`): the last counter sent, frozen
+S_COUNTER, S_FROZEN = 0, 1
+#: the receiver's state array (int64, :attr:`E2EReceiver.state`): the last counter accepted (-1: none
+#: yet), CRC errors since the last good frame, frames lost at the last jump
+R_LAST, R_REJECTED, R_LOST = 0, 1, 2
+#: the statuses the compiled check (hil_common.frame_kernel.check_frame) returns, as integers
+ST_OK, ST_OKSOMELOST, ST_REPEATED, ST_WRONGSEQUENCE, ST_ERROR = range(5)
+
 
 class E2ECheckStatus(enum.Enum):
     """AUTOSAR's check status of one reception (E2E_PXXCheckStatusType)."""
@@ -226,7 +234,7 @@ class E2ESender:
         self.modulo = settings.spec.counter_modulo
         #: the last counter sent and the frozen flag, in the layout the compiled encoder
         #: (hil_common.frame_kernel.encode_frame) stamps profile 1's header with
-        self.state = np.zeros(2, np.int64)
+        self.state = np.zeros(2, np.int64)  # S_COUNTER, S_FROZEN
         self.counter = self.modulo - 1  #: the last counter sent; the first frame carries 0
         self.frozen = False  #: every frame repeats the last counter (see :meth:`freeze`)
         _, self._write_counter = _counter_access(settings)
@@ -235,20 +243,20 @@ class E2ESender:
     @property
     def counter(self) -> int:
         """The last counter sent."""
-        return int(self.state[0])
+        return int(self.state[S_COUNTER])
 
     @counter.setter
     def counter(self, value: int) -> None:
-        self.state[0] = value
+        self.state[S_COUNTER] = value
 
     @property
     def frozen(self) -> bool:
         """Every frame repeats the last counter (see :meth:`freeze`)."""
-        return bool(self.state[1])
+        return bool(self.state[S_FROZEN])
 
     @frozen.setter
     def frozen(self, value: bool) -> None:
-        self.state[1] = bool(value)
+        self.state[S_FROZEN] = bool(value)
 
     def freeze(self) -> None:
         """From now on every frame repeats the last counter, with a valid CRC over its new data (a fault)."""
@@ -287,7 +295,7 @@ class E2EReceiver:
         #: the last counter accepted (-1: none yet), the frames rejected for their CRC since the last good
         #: one, the frames lost at the last jump: the layout the compiled check
         #: (hil_common.frame_kernel.check_frame) keeps the sequence in
-        self.state = np.array([-1, 0, 0], np.int64)
+        self.state = np.array([-1, 0, 0], np.int64)  # R_LAST, R_REJECTED, R_LOST
         self.modulo = self.settings.spec.counter_modulo
         self._read_counter, _ = _counter_access(self.settings)
         _, self._check, mutable = _library(self.settings)
@@ -296,36 +304,36 @@ class E2EReceiver:
     @property
     def last_counter(self) -> int | None:
         """The counter of the last frame accepted (None before the first)."""
-        last = int(self.state[0])
+        last = int(self.state[R_LAST])
         return None if last < 0 else last
 
     @last_counter.setter
     def last_counter(self, value: int | None) -> None:
-        self.state[0] = -1 if value is None else value
+        self.state[R_LAST] = -1 if value is None else value
 
     @property
     def _rejected_since_ok(self) -> int:
-        return int(self.state[1])
+        return int(self.state[R_REJECTED])
 
     @_rejected_since_ok.setter
     def _rejected_since_ok(self, value: int) -> None:
-        self.state[1] = value
+        self.state[R_REJECTED] = value
 
     def record(self, status: int) -> E2ECheckStatus:
-        """Count a status the compiled check returned (hil_common.frame_kernel.ST_*), as :meth:`check` does."""
+        """Count a status the compiled check returned (:data:`ST_OK` ...), as :meth:`check` does."""
         c = self.counters
-        if status == 0:
+        if status == ST_OK:
             c.ok += 1
             return E2ECheckStatus.OK
-        if status == 2:
+        if status == ST_REPEATED:
             c.repeated += 1
             return E2ECheckStatus.REPEATED
-        if status == 4:
+        if status == ST_ERROR:
             c.crc_errors += 1
             return E2ECheckStatus.ERROR
         c.jumps += 1
-        c.lost_frames += int(self.state[2])
-        if status == 3:
+        c.lost_frames += int(self.state[R_LOST])
+        if status == ST_WRONGSEQUENCE:
             c.wrong_sequence += 1
             return E2ECheckStatus.WRONGSEQUENCE
         return E2ECheckStatus.OKSOMELOST

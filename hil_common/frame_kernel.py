@@ -30,6 +30,8 @@ import math
 import numpy as np
 from numba import njit
 
+from hil_common.e2e_profiles import (R_LAST, R_LOST, R_REJECTED, S_COUNTER, S_FROZEN, ST_ERROR,
+                                     ST_OK, ST_OKSOMELOST, ST_REPEATED, ST_WRONGSEQUENCE)
 from hil_common.fastcodec import FieldLayout
 
 MAX_BYTES = 8
@@ -51,13 +53,8 @@ COLS = 17
  D_SIGNED, D_ENUM_START, D_ENUM_COUNT) = range(15)
 KIND_REAL, KIND_ENUM, KIND_COUNT = 0, 1, 2
 MODES = {"BOTH": 0, "ALT": 1, "LOW": 2, "NIBBLE": 3}  #: e2e.p01's E2E_P01_DATAID_* values
-# sender state (int64, hil_common.e2e_profiles.E2ESender.state): the last counter sent, frozen
-S_COUNTER, S_FROZEN = 0, 1
-# receiver state (int64, E2EReceiver.state): the last counter accepted (-1: none yet), CRC errors since
-# the last good frame, frames lost at the last jump
-R_LAST, R_REJECTED, R_LOST = 0, 1, 2
-# what check_frame returns: the E2E status in the low 3 bits, then flags
-ST_OK, ST_OKSOMELOST, ST_REPEATED, ST_WRONGSEQUENCE, ST_ERROR = range(5)
+# the E2E sender's and receiver's state arrays, and the statuses in the low 3 bits of what check_frame
+# returns, are laid out where the state lives (hil_common.e2e_profiles); then the flags
 STATUS_MASK = 7
 F_OUT_OF_RANGE = 8  #: a quantity outside its signal's declared range
 F_UNMAPPED = 16  #: an enumerated value without a bench name (the caller counts it)
