@@ -67,6 +67,7 @@ class MF4Process:
         self._sender = threading.Thread(target=self._send_all, name="mf4-writer", daemon=True)
         self._sender.start()
         self.frames = 0
+        self._save_requested = False
 
     @classmethod
     def start(cls, path: Path, dbc: Path | None, width: int) -> "MF4Process | None":
@@ -87,13 +88,20 @@ class MF4Process:
         self._outbox.put(_HEAD.pack(b"C", len(payload)) + payload)
         self.frames += len(frames)
 
+    def request_save(self, path: Path, start: datetime) -> None:
+        """Tell the child to write the file once it has what was appended (:meth:`save` waits for it)."""
+        if self._save_requested:
+            return
+        request = json.dumps({"path": str(path), "start": start.isoformat()}).encode()
+        self._outbox.put(_HEAD.pack(b"S", len(request)) + request)
+        self._outbox.put(None)
+        self._save_requested = True
+
     def save(self, path: Path, start: datetime) -> Path | None:
-        """Have the child write the file; None when asammdf is missing there; raises OSError when
-        the child could not write it (its reason)."""
+        """Have the child write the file (unless :meth:`request_save` did) and wait for it; None when
+        asammdf is missing there; raises OSError when the child could not write it (its reason)."""
         try:
-            request = json.dumps({"path": str(path), "start": start.isoformat()}).encode()
-            self._outbox.put(_HEAD.pack(b"S", len(request)) + request)
-            self._outbox.put(None)
+            self.request_save(path, start)
             self._sender.join(SAVE_TIMEOUT_S)
             answer = self._answer()
         finally:

@@ -268,10 +268,13 @@ class Orchestrator:
 
     def _finish(self, recorder: Recorder, status: str, error: str | None) -> RunResult:
         self._write_run_end(status, error)
-        failure = self.bounded("closing the bus logs", recorder.close, 60.0)
+        failure = self.bounded("closing the bus logs", recorder.close_frames, 60.0)
+        metrics = results(self.accumulator, bus_load=self.bus_load)
+        if self.plotter is not None:  # it draws while the MF4 copy is written
+            self.plotter.send(self.run_dir, metrics, self.accumulator.plot_data)
+        failure = self.bounded("writing the MF4 copy of the bus log", recorder.close_copies, 60.0) or failure
         if isinstance(failure, OutputError) and status != "error":
             status, error = "error", str(failure)
-        metrics = results(self.accumulator, bus_load=self.bus_load)
         metrics["log"] = {"complete": failure is None, "frames": recorder.frames,
                           "problem": None if failure is None else f"closing the logs: {failure!r}",
                           "notes": recorder.notes,

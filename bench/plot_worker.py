@@ -34,6 +34,7 @@ class PlotWorker:
 
     def __init__(self, process: subprocess.Popen):
         self._process = process
+        self._sent = False  #: the request is on its way (:meth:`send`)
         self.peak_mb: float | None = None  #: the worker's own peak RSS (VmHWM), once it has answered
 
     @classmethod
@@ -47,11 +48,23 @@ class PlotWorker:
             return None
         return cls(process)
 
-    def draw(self, run_dir: Path, metrics: dict, data: PlotData) -> list[Path] | None:
-        """The plots of the run, drawn by the worker; None when it failed (draw them here then)."""
+    def send(self, run_dir: Path, metrics: dict, data: PlotData) -> None:
+        """Have the worker start drawing (:meth:`draw` collects the plots): the request is one line."""
         request = {"run_dir": str(run_dir), "metrics": _plot_metrics(metrics), "data": data.to_request()}
         try:
-            out, err = self._process.communicate(json.dumps(request) + "\n", timeout=ANSWER_TIMEOUT_S)
+            self._process.stdin.write(json.dumps(request) + "\n")
+            self._process.stdin.flush()
+        except OSError as exc:  # the worker is gone: draw() says so and the plots are drawn here
+            log.debug("the plot worker did not take the request: %s", exc)
+        self._sent = True
+
+    def draw(self, run_dir: Path, metrics: dict, data: PlotData) -> list[Path] | None:
+        """The plots of the run, drawn by the worker (asked now unless :meth:`send` did); None when it
+        failed (draw them here then)."""
+        if not self._sent:
+            self.send(run_dir, metrics, data)
+        try:
+            out, err = self._process.communicate(timeout=ANSWER_TIMEOUT_S)
         except (OSError, subprocess.TimeoutExpired) as exc:
             self.stop()
             log.warning("the plot worker did not answer (%s): drawing the plots here", exc)

@@ -501,6 +501,13 @@ class Recorder(can.Listener):
 
     def close(self) -> None:
         """Close the ASC log (its end marker), hand on the last frames and finish the BLF and MF4 copies."""
+        self.close_frames()
+        self.close_copies()
+
+    def close_frames(self) -> None:
+        """Close the ASC log (its end marker), hand on the last frames and finish the BLF; a child
+        writing the MF4 copy is told to save it. Every sink has had every frame from here on, while
+        :meth:`close_copies` waits for the MF4 copy (a run draws its plots meanwhile)."""
         if self.start is None:
             self.start_clock()
         with self._lock:
@@ -515,13 +522,24 @@ class Recorder(can.Listener):
                 if self._blf is None:
                     self._open_copies()
                 self._finish_blf()
-                if self._mf4 is not None:
-                    mf4, self._mf4 = self._mf4, None
-                    saved = mf4.save(self.path.with_name(MF4_NAME), self.start)
-                    if saved is not None:  # None: asammdf is missing in the writer's process (it warned)
-                        self.written.append(saved)
+                if self._mf4 is not None and hasattr(self._mf4, "request_save"):
+                    self._mf4.request_save(self.path.with_name(MF4_NAME), self.start)
             except OSError as exc:
                 raise OutputError(f"{self.path.parent}: cannot finish the bus logs: {exc.strerror or exc}") from exc
+
+    def close_copies(self) -> None:
+        """Wait for the MF4 copy to be written (:meth:`close_frames` first)."""
+        if not self._closed:
+            self.close_frames()
+        with self._lock:
+            mf4, self._mf4 = self._mf4, None
+        if mf4 is not None:
+            try:
+                saved = mf4.save(self.path.with_name(MF4_NAME), self.start)
+            except OSError as exc:
+                raise OutputError(f"{self.path.parent}: cannot finish the bus logs: {exc.strerror or exc}") from exc
+            if saved is not None:  # None: asammdf is missing in the writer's process (it warned)
+                self.written.append(saved)
 
     def _finish_blf(self) -> None:
         blf, self._blf = self._blf, None

@@ -130,3 +130,58 @@ def test_a_realtime_recorder_writes_its_mf4_in_a_child_and_hands_frames_on_one_b
     assert len(content["t"]) == 300 and np.array_equal(content["CAN_DataFrame.ID"], [0x120 + k % 3 for k in range(300)])
     assert [f.t for f in handed] == [k * 1e-3 for k in range(300)]
     assert len(list(can.BLFReader(str(tmp_path / "bus.blf")))) == 300
+
+
+def test_close_frames_hands_on_every_frame_before_the_mf4_copy_is_waited_for(tmp_path):
+    import can
+
+    from bench.recorder import Recorder
+
+    handed = []
+    recorder = Recorder(tmp_path, lockstep=True, sinks=[handed.append], mf4_process=True)
+    recorder.start_clock()
+    for k in range(700):
+        recorder.record(can.Message(arbitration_id=0x200 + k % 5, data=bytes([k % 256] * 8), is_extended_id=False),
+                        k * 1e-3, True)
+    recorder.close_frames()
+    assert len(handed) == 700  # the sinks have the run (its metrics and plots can go on) ...
+    assert (tmp_path / "bus.blf").exists() and not (tmp_path / "bus.mf4").exists()  # ... the MF4 is not waited for
+    recorder.record(can.Message(arbitration_id=0x7FF, data=b"", is_extended_id=False), 1.0, True)
+    assert recorder.late_frames == 1 and len(handed) == 700
+    recorder.close_copies()
+    content = _content(tmp_path / "bus.mf4")
+    assert len(content["t"]) == 700 and content["CAN_DataFrame.ID"][-1] == 0x200 + 699 % 5
+    assert [p.name for p in recorder.written] == ["bus.asc", "bus.blf", "bus.mf4"]
+
+
+def test_a_run_has_its_plots_drawn_while_the_mf4_copy_is_written(tmp_path, monkeypatch):
+    from bench import scenario as scenarios
+    from bench.orchestrator import Orchestrator, RunOptions
+    from bench.plot_worker import PlotWorker
+    from bench.recorder import Recorder
+    from hil_common.bus import embedded_settings
+
+    events = []
+    send, close_copies = PlotWorker.send, Recorder.close_copies
+
+    def sending(self, run_dir, metrics, data):
+        events.append(("plots asked", self_frames[0].frames))
+        return send(self, run_dir, metrics, data)
+
+    def waiting(self):
+        events.append(("mf4 waited for", self.frames))
+        return close_copies(self)
+
+    self_frames = []
+    init = Recorder.__init__
+    monkeypatch.setattr(Recorder, "__init__", lambda self, *a, **k: (init(self, *a, **k), self_frames.append(self))[0])
+    monkeypatch.setattr(PlotWorker, "send", sending)
+    monkeypatch.setattr(Recorder, "close_copies", waiting)
+    result = Orchestrator(scenarios.load("demo"), embedded_settings(),
+                          RunOptions(logs_dir=tmp_path, mf4_process=True)).run()
+    assert result.passed
+    frames = result.metrics["log"]["frames"]
+    assert events == [("plots asked", frames), ("mf4 waited for", frames)]
+    assert sorted(p.name for p in (result.run_dir / "plots").iterdir()) == [
+        "shift01.png", "shift02.png", "shift03.png", "tracking_error.png"]
+    assert len(_content(result.run_dir / "bus.mf4")["t"]) == frames
