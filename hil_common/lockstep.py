@@ -336,9 +336,7 @@ def passed_over(node: NodeABC) -> frozenset[int]:
     ``functools.wraps``, a benchmark's timer, is not one)."""
     if inspect.unwrap(type(node).handle_frame) is not NodeABC.handle_frame:
         return frozenset()
-    known = set(node.mapping.catalogue.by_key()) | {(m.frame_id, bool(m.is_extended_frame))
-                                                    for m in node.codec.db.messages}
-    return frozenset(fid | _EXTENDED if ext else fid for fid, ext in known - set(node.rx_keys()))
+    return node.passed_over_keys()
 
 
 _EXTENDED = 1 << 31  #: a frame key's bit for an extended identifier (as hil_common.node's dispatch keys)

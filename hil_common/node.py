@@ -173,29 +173,22 @@ class Tally(Counter):
         return self[key]
 
 
-def _total(counter: Counter) -> int:
-    return counter.total_count if type(counter) is Tally else sum(counter.values())
-
-
 @dataclass
 class RxStats:
     """Frames a node could not use, counted and reported instead of raised (by message name)."""
 
-    unknown_ids: Counter = field(default_factory=Tally)  #: by id: no DBC message, extended, error, remote
-    decode_errors: Counter = field(default_factory=Tally)  #: cannot be decoded: wrong length, or the decoder refused
-    e2e_rejected: Counter = field(default_factory=Tally)  #: CRC error or repeated counter
-    out_of_range: Counter = field(default_factory=Tally)  #: a decoded value outside its declared range
-    refused: Counter = field(default_factory=Tally)  #: content the node's own check refused
+    unknown_ids: Tally = field(default_factory=Tally)  #: by id: no DBC message, extended, error, remote
+    decode_errors: Tally = field(default_factory=Tally)  #: cannot be decoded: wrong length, or the decoder refused
+    e2e_rejected: Tally = field(default_factory=Tally)  #: CRC error or repeated counter
+    out_of_range: Tally = field(default_factory=Tally)  #: a decoded value outside its declared range
+    refused: Tally = field(default_factory=Tally)  #: content the node's own check refused
 
     @property
     def rejected(self) -> int:
-        """Every frame counted here."""
-        try:  # Tallies keep their totals (the nodes report this every status frame)
-            return (self.unknown_ids.total_count + self.decode_errors.total_count + self.e2e_rejected.total_count
-                    + self.out_of_range.total_count + self.refused.total_count)
-        except AttributeError:  # a plain Counter put in place of a Tally
-            return (_total(self.unknown_ids) + _total(self.decode_errors) + _total(self.e2e_rejected)
-                    + _total(self.out_of_range) + _total(self.refused))
+        """Every frame counted here (each field a :class:`Tally`, which keeps its total: the nodes
+        report this every status frame)."""
+        return (self.unknown_ids.total_count + self.decode_errors.total_count + self.e2e_rejected.total_count
+                + self.out_of_range.total_count + self.refused.total_count)
 
     def as_dict(self) -> dict[str, dict[str, int]]:
         return {k: dict(v) for k, v in vars(self).items()}
@@ -205,12 +198,11 @@ class RxStats:
 class TxStats:
     """Values a node produced that its frames could not carry: clipped to the signal's range."""
 
-    clipped: Counter = field(default_factory=Tally)  #: "MESSAGE.Signal" -> frames in which it was clipped
+    clipped: Tally = field(default_factory=Tally)  #: "MESSAGE.Signal" -> frames in which it was clipped
 
     @property
     def values_clipped(self) -> int:
-        c = self.clipped
-        return c.total_count if type(c) is Tally else _total(c)
+        return self.clipped.total_count
 
 
 class RateLimitedLog:
@@ -301,10 +293,10 @@ class NodeABC(abc.ABC):
         self._rx_by_int = {_frame_key(fid, ext): entry for (fid, ext), entry in self._rx_by_key.items()}
         self._monitor_list = list(self.monitors.items())
         self._tx_list = list(self.tx.items())
-        #: every (id, extended) of either catalogue: a frame there that this node does not consume is not unknown
-        self._known = set(self.mapping.catalogue.by_key()) | {(m.frame_id, bool(m.is_extended_frame))
-                                                               for m in self.codec.db.messages}
-        self._known_int = frozenset(_frame_key(fid, ext) for fid, ext in self._known)  #: the same by frame key
+        #: the frame key of every message of either catalogue: a frame there that this node does not
+        #: consume is not unknown
+        self._known_int = frozenset(_frame_key(fid, ext) for fid, ext in (
+            set(self.mapping.catalogue.by_key()) | {(m.frame_id, bool(m.is_extended_frame)) for m in self.codec.db.messages}))
 
     # -- construction -------------------------------------------------------------------
     def _build_tx(self, periods: dict[str, float | None]) -> dict[str, TxEntry]:
@@ -380,10 +372,8 @@ class NodeABC(abc.ABC):
             if entry is None and not msg.is_error_frame and not msg.is_remote_frame and 0 <= aid < _EXTENDED and (
                     (aid | _EXTENDED if ext else aid) in self._known_int):
                 return  # a message of the catalogues this node does not consume (e.g. another node's ack)
-            key = (msg.arbitration_id, bool(ext))
-            if key not in self._known or msg.is_error_frame or msg.is_remote_frame:
-                self.rx_stats.unknown_ids[hex(msg.arbitration_id) + ("x" if key[1] else "")] += 1
-            return  # else a message of the catalogues this node does not consume (e.g. another node's ack)
+            self.rx_stats.unknown_ids[hex(aid) + ("x" if ext else "")] += 1
+            return
         name = entry.name
         data = msg.data
         if len(data) != entry.length:
@@ -433,6 +423,11 @@ class NodeABC(abc.ABC):
             return
         entry.fresh = True
         self._on_message(name, values, arrival_ns)
+
+    def passed_over_keys(self) -> frozenset[int]:
+        """The frame keys (identifier, bit 31 set for an extended one) of the messages of either
+        catalogue this node does not consume: :meth:`handle_frame` does nothing with their data frames."""
+        return self._known_int - frozenset(self._rx_by_int)
 
     def take_fresh(self, name: str) -> bool:
         """True when a frame of ``name`` was accepted since the last call; else its decoder counts a
@@ -498,16 +493,14 @@ class NodeABC(abc.ABC):
         name = entry.name
         encoder = entry.encoder
         if type(values) is ArrayQuantities and entry.source is not None:  # packed from the node's array
-            data, clipped = encoder._encode_kernel(entry.source, values.array, None)  # encode_array
+            data, clipped = encoder.encode_array(entry.source, values.array)
         elif encoder is not None:
             page = None
             if entry.pages:
                 page = entry.pages[entry.next_page]
                 entry.next_page = (entry.next_page + 1) % len(entry.pages)
             own = self._own_signals(name)
-            if clip and own is None and page is None and encoder._plain_kernel:  # encode_clipped's compiled path
-                data, clipped = encoder._encode_kernel(encoder._plain_kernel, values, None)
-            elif clip:
+            if clip:
                 data, clipped = encoder.encode_clipped(values, page, own)
             else:
                 data, clipped = encoder.encode(values, page, own), ()
