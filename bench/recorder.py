@@ -338,12 +338,11 @@ class Recorder(can.Listener):
         self.path = Path(run_dir) / LOG_NAME
         self.frames = 0  #: frames logged
         self.sinks = list(sinks)
-        #: per sink: (its chunk call, or None) and (its Frame call, or None): :func:`_chunk_call`
-        self._chunk_calls = [_chunk_call(sink) for sink in self.sinks]
+        calls = [_chunk_call(sink) for sink in self.sinks]
+        #: lockstep, per sink: (its chunk call, or None) and (its Frame call, or None): :func:`_chunk_call`
+        self._chunk_calls = calls if lockstep else []
         #: realtime: every sink takes each frame as it is logged (see :data:`CHUNK_REALTIME`)
-        self._frame_calls = [] if lockstep else [frame_call for _, frame_call in self._chunk_calls]
-        if not lockstep:
-            self._chunk_calls = []
+        self._frame_calls = [] if lockstep else [frame_call for _, frame_call in calls]
         self.notes: list[str] = []  #: trouble with a log copy (the ASC log is whole regardless)
         self.lockstep = lockstep
         self._new_columns()
