@@ -2,7 +2,6 @@
 project's own catalogue the frames are bit-identical to the ones the nodes send today."""
 
 import math
-from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
@@ -14,18 +13,10 @@ from hil_common.e2e import E2EConfig, E2EProtector
 from hil_common.e2e_profiles import E2ECheckStatus
 from hil_common.errors import DecodeError, EncodeError
 from hil_common.fastcodec import field_layout
-from hil_common.mapping import load_mapping, project_mapping
+from hil_common.mapping import project_mapping
 from hil_common.quantities import needed_range
+from mapping_cases import CASES, MAPPINGS
 
-ROOT = Path(__file__).parents[1]
-MAPPINGS = {
-    "project": project_mapping(),
-    "fd": load_mapping(catalogue=ROOT / "dbc" / "clutch_fd.dbc"),
-    "supplier-dbc": load_mapping(ROOT / "dbc" / "mappings" / "supplier_ecu.toml"),
-    "supplier-arxml": load_mapping(ROOT / "dbc" / "mappings" / "supplier_ecu.toml",
-                                   ROOT / "dbc" / "examples" / "supplier_ecu.arxml"),
-}
-CASES = [(k, n) for k, m in MAPPINGS.items() for n in m.messages]
 SUPPLIER = MAPPINGS["supplier-dbc"]
 
 

@@ -5,7 +5,6 @@ and unpacked as the generated code does (clipping, NaN, rounding ties, value typ
 
 import math
 import random
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,17 +12,8 @@ from e2e import p01
 
 from hil_common.e2e_profiles import E2ECheckStatus, E2EReceiver, E2ESender, E2ESettings
 from hil_common.frame_kernel import check_frame, encode_frame, header_row, layout
-from hil_common.mapping import load_mapping, project_mapping
+from mapping_cases import CASES, MAPPINGS
 
-ROOT = Path(__file__).parents[1]
-MAPPINGS = {
-    "project": project_mapping(),
-    "fd": load_mapping(catalogue=ROOT / "dbc" / "clutch_fd.dbc"),
-    "supplier-dbc": load_mapping(ROOT / "dbc" / "mappings" / "supplier_ecu.toml"),
-    "supplier-arxml": load_mapping(ROOT / "dbc" / "mappings" / "supplier_ecu.toml",
-                                   ROOT / "dbc" / "examples" / "supplier_ecu.arxml"),
-}
-CASES = [(k, n) for k, m in MAPPINGS.items() for n in m.messages]
 MODES = {"BOTH": p01.E2E_P01_DATAID_BOTH, "ALT": p01.E2E_P01_DATAID_ALT, "LOW": p01.E2E_P01_DATAID_LOW,
          "NIBBLE": p01.E2E_P01_DATAID_NIBBLE}
 OKS = (E2ECheckStatus.OK, E2ECheckStatus.OKSOMELOST)

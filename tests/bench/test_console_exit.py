@@ -3,7 +3,6 @@ everything it printed still arrive, through a pipe as on a terminal."""
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -18,8 +17,7 @@ def _console(*args: str, cwd: Path) -> subprocess.CompletedProcess:
                           stdin=subprocess.DEVNULL)
 
 
-pytestmark = pytest.mark.skipif(not SCRIPT.exists() and shutil.which("clutch-bench") is None,
-                                reason="the console script is not installed")
+pytestmark = pytest.mark.skipif(not SCRIPT.exists(), reason=f"the console script is not installed ({SCRIPT})")
 
 
 def test_version_usage_error_and_a_run_keep_their_status_and_output(tmp_path):
