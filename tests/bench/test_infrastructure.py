@@ -126,13 +126,13 @@ def test_a_can_config_file_reaches_the_node_process(tmp_path):
 
 
 def test_an_output_that_cannot_be_written_is_an_infrastructure_error(tmp_path, monkeypatch, capsys):
-    real = orchestrator_module.write_report
+    real = orchestrator_module.Orchestrator._finish
 
-    def plots_in_the_way(run_dir, metrics, *plots):
-        (run_dir / "plots").write_text("a file where the plots folder goes")
-        return real(run_dir, metrics, *plots)
+    def plots_in_the_way(self, *args):  # before the plots are asked for (they are drawn while the MF4 is written)
+        (self.run_dir / "plots").write_text("a file where the plots folder goes")
+        return real(self, *args)
 
-    monkeypatch.setattr(orchestrator_module, "write_report", plots_in_the_way)
+    monkeypatch.setattr(orchestrator_module.Orchestrator, "_finish", plots_in_the_way)
     scenario = tmp_path / "s.toml"
     scenario.write_text('[[shift]]\ncommand = "full"\nT = 0.25\ndwell = 0.02\n')
     assert main(["run", str(scenario), "--logs", str(tmp_path / "logs"), "--no-dashboard"]) == 3
