@@ -87,7 +87,9 @@ def step(st, prm, tab, x, p2, ps, i, i_demand, p2_ref, controlling):
     else:
         st[S_N_SPRING] = st[S_N_TRACK] = st[S_N_CURRENT] = 0.0
         st[S_DI] = 0.0
-    st[S_DEMAND_PREV] = i_demand
+    # a demand sent with the driver off drove no current: the reading a sample older than the re-enable
+    # (the plant's frame left before the command came) is compared with 0 A, not with that demand
+    st[S_DEMAND_PREV] = i_demand if controlling else 0.0
     if st[S_N_PS] >= n_range:
         return fault + 256 * int(prm[K_PS_HIGH])
     if st[S_N_I] >= n_range:
