@@ -180,11 +180,12 @@ def test_shift_request_injected_with_cansend_is_served_by_the_soft_ecu(tmp_path,
     scenario.write_text(SLOWER_REALTIME)
     sniffer = make_bus(can_filters=[{"can_id": CODEC["ECU_STATUS"].frame_id, "can_mask": 0x7FF, "extended": False}])
     plant, ecu = _Node("plant", scenario, vcan_channel), _Node("ecu", scenario, vcan_channel)
-    served, requests = None, 0
+    served, requests, faults = None, 0, []
     try:
         for _ in range(3):  # a VM starved of CPU can still make the ECU fault (its correct reaction): clear it
             status = _wait_for_status(sniffer, lambda s: s["EcuState"] in (1, 5), 120, ecu)  # ENGAGED or FAULT
             if status["EcuState"] == 5:
+                faults.append(("before the request", status["FaultCode"]))
                 subprocess.run(["cansend", vcan_channel, "120#04010000"], check=True, timeout=30)  # CLEAR_FAULT
                 requests += 1
                 _wait_for_status(sniffer, lambda s: s["EcuState"] == 1, 120, ecu)
@@ -195,9 +196,13 @@ def test_shift_request_injected_with_cansend_is_served_by_the_soft_ecu(tmp_path,
             if status["StatusRequestId"] == 0x2A:
                 served = status
                 break
+            faults.append(("after the request", status["FaultCode"]))
     finally:
         ecu_summary, plant_summary = ecu.stop(), plant.stop()
-    assert served is not None  # ECU_STATUS.StatusRequestId is the last request the ECU accepted: this one
+    # ECU_STATUS.StatusRequestId is the last request the ECU accepted: this one
+    assert served is not None, (f"the ECU faulted each time (fault codes {faults}); ECU summary {ecu_summary}; "
+                                f"plant summary {plant_summary}; ECU stderr:\n{ecu.stderr()}\nplant stderr:\n"
+                                f"{plant.stderr()}")
     assert ecu_summary["messages"]["SHIFT_REQUEST"]["frames"] == requests
     assert ecu_summary["messages"]["SENSOR_FRAME"]["frames"] > 0
     assert plant_summary["messages"]["VALVE_COMMAND"]["frames"] > 0
