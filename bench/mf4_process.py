@@ -15,8 +15,11 @@ nothing: like an in-process stream, a killed run leaves no ``bus.mf4``.
 
 Pipe protocol, child's stdin: messages of a 1-byte kind and a 4-byte little-endian length, then
 the payload: ``C`` a chunk (count, timestamps, records), ``S`` save (JSON: path, ISO start), ``Q``
-quit without saving. The child answers ``S`` with one JSON line on stdout: ``{"path": ...}`` or
-``{"error": ..., "errno": ...}``; if asammdf is missing it answers ``{"missing": ...}`` at once.
+quit without saving. The child says ``{"ready": true}`` on stdout once it has imported asammdf
+(``{"missing": ...}`` instead when asammdf is not installed) and answers ``S`` with one JSON line:
+``{"path": ...}`` or ``{"error": ..., "errno": ...}``. A realtime run waits for the first line
+before its t = 0 (:meth:`MF4Process.wait_ready`): the child's imports (seconds on a slow machine)
+would otherwise share the cores with the run's first deadlines.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from __future__ import annotations
 import json
 import logging
 import queue
+import select
 import struct
 import subprocess
 import sys
@@ -39,7 +43,9 @@ from bench.mf4 import MISSING, frame_records, record_dtype
 log = logging.getLogger(__name__)
 
 _HEAD = struct.Struct("<cI")
+_READY = json.dumps({"ready": True})  #: the child's first line once asammdf is imported
 SAVE_TIMEOUT_S = 120.0
+READY_TIMEOUT_S = 30.0  #: the longest a realtime run waits for the child's imports
 
 
 def open_mf4_writer(path: Path, dbc: Path | None = None, width: int = 8, *, child: bool = False):
@@ -68,6 +74,8 @@ class MF4Process:
         self._sender.start()
         self.frames = 0
         self._save_requested = False
+        self._ready: bool | None = None  #: the child has imported asammdf; None: not known yet
+        self._early_lines: list[str] = []  #: what the child said before an answer was asked for
 
     @classmethod
     def start(cls, path: Path, dbc: Path | None, width: int) -> "MF4Process | None":
@@ -78,6 +86,21 @@ class MF4Process:
             log.warning("%s not written: no process to write it (%s)", path, exc)
             return None
         return cls(process, Path(path), width)
+
+    def wait_ready(self, timeout_s: float = READY_TIMEOUT_S) -> bool:
+        """Wait until the child has imported asammdf (or found it missing): True then; False when it
+        has not within ``timeout_s`` (a later call waits again) or it ended first."""
+        if self._ready is not None:
+            return self._ready
+        stdout = self._process.stdout
+        readable, _, _ = select.select([stdout], [], [], timeout_s)
+        if not readable:
+            return False
+        line = stdout.readline().decode(errors="replace")
+        self._ready = bool(line.strip())  # an empty read: the child ended without a word
+        if self._ready:
+            self._early_lines.append(line)
+        return self._ready
 
     def add(self, frames: Sequence) -> None:
         """Append ``frames`` (in time order); raises ValueError for a frame wider than the records."""
@@ -120,7 +143,8 @@ class MF4Process:
             self._process.kill()
             self._process.wait()
             return {"error": f"the MF4 process did not answer within {SAVE_TIMEOUT_S:g} s"}
-        lines = [line for line in out.decode(errors="replace").splitlines() if line.strip()]
+        lines = [line for line in self._early_lines + out.decode(errors="replace").splitlines()
+                 if line.strip() and line.strip() != _READY]
         if not lines:
             reason = self._send_error or err.decode(errors="replace").strip()[-500:] or f"exit {self._process.returncode}"
             return {"error": f"the MF4 process ended without an answer: {reason}"}
@@ -170,6 +194,7 @@ def serve(width: int, dbc: Path | None) -> int:
     except ImportError:
         _reply({"missing": MISSING})
         return 0
+    _say(_READY)
     dtype = record_dtype(width)
     try:
         while True:
@@ -199,7 +224,11 @@ def serve(width: int, dbc: Path | None) -> int:
 
 
 def _reply(answer: dict) -> None:
-    sys.stdout.write(json.dumps(answer) + "\n")
+    _say(json.dumps(answer))
+
+
+def _say(line: str) -> None:
+    sys.stdout.write(line + "\n")
     sys.stdout.flush()
 
 

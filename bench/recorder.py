@@ -31,6 +31,7 @@ is good when it is not.
 from __future__ import annotations
 
 import io
+import logging
 import re
 import threading
 import time
@@ -48,10 +49,12 @@ from can.io.blf import DIR as BLF_DIR
 from can.util import len2dlc
 
 from bench.mf4 import MF4_NAME
-from bench.mf4_process import open_mf4_writer
+from bench.mf4_process import READY_TIMEOUT_S, open_mf4_writer
 from hil_common.contract import dbc_path
 from hil_common.errors import OutputError
 from hil_common.textfile import LOG_LIMIT_BYTES, read_bytes
+
+log = logging.getLogger(__name__)
 
 LOG_NAME = "bus.asc"
 BLF_NAME = "bus.blf"
@@ -389,6 +392,15 @@ class Recorder(can.Listener):
             except OSError as exc:
                 raise OutputError(f"{self.path}: cannot write the bus log: {exc.strerror or exc}") from exc
         return ms / 1000
+
+    def wait_for_mf4_writer(self) -> None:
+        """Wait (bounded) until a child process writing ``bus.mf4`` has its imports done: a realtime run
+        calls this before its t = 0, so that the child's start-up does not share the cores with the
+        run's first deadlines. A child slower than that is told in the log; the run goes on."""
+        wait_ready = getattr(self._mf4, "wait_ready", None)
+        if wait_ready is not None and not wait_ready():
+            log.warning("%s: the process writing it was not ready within %g s; the run starts while it loads "
+                        "asammdf", self.path.with_name(MF4_NAME), READY_TIMEOUT_S)
 
     def use_clock(self, clock) -> None:
         """Time every frame by ``clock()`` (seconds from the start) instead of its timestamp."""

@@ -185,3 +185,62 @@ def test_a_run_has_its_plots_drawn_while_the_mf4_copy_is_written(tmp_path, monke
     assert sorted(p.name for p in (result.run_dir / "plots").iterdir()) == [
         "shift01.png", "shift02.png", "shift03.png", "tracking_error.png"]
     assert len(_content(result.run_dir / "bus.mf4")["t"]) == frames
+
+
+def test_the_child_says_when_its_imports_are_done_and_still_answers_the_save(tmp_path):
+    child = MF4Process.start(tmp_path / "bus.mf4", None, 8)
+    assert child.wait_ready(120) is True and child.wait_ready(0) is True  # asked once, then known
+    child.add(_frames(50))
+    path = child.save(tmp_path / "bus.mf4", START)
+    assert len(_content(path)["t"]) == 50
+
+
+def _without_asammdf(tmp_path, monkeypatch, body: str) -> None:
+    """Child processes started from here find an ``asammdf`` package whose import runs ``body``."""
+    fake = tmp_path / "fake" / "asammdf"
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text(body)
+    monkeypatch.setenv("PYTHONPATH", f"{fake.parent}:{':'.join(sys.path)}")
+
+
+def test_a_child_without_asammdf_is_ready_at_once_and_its_save_writes_nothing(tmp_path, monkeypatch):
+    _without_asammdf(tmp_path, monkeypatch, "raise ImportError('no asammdf here')\n")
+    child = MF4Process.start(tmp_path / "bus.mf4", None, 8)
+    assert child.wait_ready(120) is True  # it said asammdf is missing: nothing to wait for
+    child.add(_frames(5))
+    assert child.save(tmp_path / "bus.mf4", START) is None and not (tmp_path / "bus.mf4").exists()
+
+
+def test_a_child_that_dies_in_its_imports_is_not_ready_and_its_save_says_why(tmp_path, monkeypatch):
+    _without_asammdf(tmp_path, monkeypatch, "import os\nos._exit(3)\n")
+    child = MF4Process.start(tmp_path / "bus.mf4", None, 8)
+    assert child.wait_ready(120) is False
+    with pytest.raises(OSError, match="ended without an answer"):
+        child.save(tmp_path / "bus.mf4", START)
+
+
+def test_a_realtime_run_starts_its_clock_once_the_mf4_child_is_ready(tmp_path, monkeypatch):
+    from bench.orchestrator import Orchestrator, RunOptions
+    from bench.recorder import Recorder
+    from bench.scenario import from_dict
+    from hil_common.bus import embedded_settings
+
+    events = []
+    wait, start_clock = Recorder.wait_for_mf4_writer, Recorder.start_clock
+
+    def waiting(self):
+        wait(self)
+        events.append(("mf4 child ready", self._mf4._ready))
+
+    def starting(self):
+        events.append(("t = 0", None))
+        return start_clock(self)
+
+    monkeypatch.setattr(Recorder, "wait_for_mf4_writer", waiting)
+    monkeypatch.setattr(Recorder, "start_clock", starting)
+    scenario = from_dict({"name": "rt", "clock": "realtime", "lead_in": 0.1, "ecu": {"Ts": 0.002},
+                          "shift": [{"command": "open", "T": 0.25, "dwell": 0.05}]})
+    result = Orchestrator(scenario, embedded_settings(), RunOptions(logs_dir=tmp_path, silence_limit_s=60.0)).run()
+    assert result.status == "completed", result.error
+    assert events == [("mf4 child ready", True), ("t = 0", None)]
+    assert len(_content(result.run_dir / "bus.mf4")["t"]) == result.metrics["log"]["frames"]
