@@ -10,9 +10,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-# state vector
+#: the demands of this many samples before the present one are kept: a coil current reading may be
+#: that many samples older than the demand in force (a sensor frame that crossed the bus after the
+#: sample instant, a sample without a fresh frame, a plant or bus that fell behind for a moment)
+DEMANDS_KEPT = 3
+# state vector: S_DEMAND_PREV.. holds the kept demands, the latest first
 S_X_PREV, S_V, S_DI, S_N_X, S_N_P2, S_N_PS, S_N_I, S_N_SPRING, S_N_TRACK, S_N_CURRENT, S_DEMAND_PREV = range(11)
-N_STATE = 11
+N_STATE = S_DEMAND_PREV + DEMANDS_KEPT
 # parameter vector: the sample-time constants, the thresholds and the codes (soft_ecu.diagnostics)
 PARAMS = ("TS", "A", "B", "AV", "AI", "N_PLAUS", "N_TRACK", "N_CURRENT", "JUMP", "X_TOP",
           "POSITION_MIN_M", "POSITION_MAX_M", "P2_MIN_PA", "P2_ABOVE_PS_PA", "SUPPLY_HIGH_PA", "CURRENT_MIN_A",
@@ -29,7 +33,7 @@ def new_state() -> np.ndarray:
     """A state vector at rest (no previous sample)."""
     st = np.zeros(N_STATE)
     st[S_X_PREV] = np.nan
-    st[S_DEMAND_PREV] = np.nan
+    st[S_DEMAND_PREV:] = np.nan
     return st
 
 
@@ -74,12 +78,13 @@ def step(st, prm, tab, x, p2, ps, i, i_demand, p2_ref, controlling):
         if fault == 0 and st[S_N_TRACK] >= prm[P_N_TRACK]:
             fault = int(prm[K_TRACK])
         if i == i and st[S_N_I] == 0.0:  # a reading out of range is CURRENT_RANGE's, not the coil's
-            # the reading may be a sample older than the demand in force (a sensor frame that crossed
-            # the bus after the sample instant): the nearer of the last two demands counts
+            # the reading may be older than the demand in force (DEMANDS_KEPT): the nearest of the
+            # demands of the present and the kept samples counts
             error = i - i_demand
-            previous = st[S_DEMAND_PREV]
-            if previous == previous and abs(i - previous) < abs(error):
-                error = i - previous
+            for k in range(S_DEMAND_PREV, S_DEMAND_PREV + DEMANDS_KEPT):
+                previous = st[k]
+                if previous == previous and abs(i - previous) < abs(error):
+                    error = i - previous
             st[S_DI] += prm[P_AI] * (error - st[S_DI])
             st[S_N_CURRENT] = st[S_N_CURRENT] + 1.0 if abs(st[S_DI]) > prm[P_I_ERR] else 0.0
             if fault == 0 and st[S_N_CURRENT] >= prm[P_N_CURRENT]:
@@ -87,8 +92,10 @@ def step(st, prm, tab, x, p2, ps, i, i_demand, p2_ref, controlling):
     else:
         st[S_N_SPRING] = st[S_N_TRACK] = st[S_N_CURRENT] = 0.0
         st[S_DI] = 0.0
-    # a demand sent with the driver off drove no current: the reading a sample older than the re-enable
-    # (the plant's frame left before the command came) is compared with 0 A, not with that demand
+    # a demand sent with the driver off drove no current: a reading older than the re-enable (the
+    # plant's frame left before the command came) is compared with 0 A, not with that demand
+    for k in range(S_DEMAND_PREV + DEMANDS_KEPT - 1, S_DEMAND_PREV, -1):
+        st[k] = st[k - 1]
     st[S_DEMAND_PREV] = i_demand if controlling else 0.0
     if st[S_N_PS] >= n_range:
         return fault + 256 * int(prm[K_PS_HIGH])

@@ -1,4 +1,5 @@
-"""CURRENT_MISMATCH around the driver's re-enable: a demand sent with the driver off carried no current."""
+"""CURRENT_MISMATCH around the driver's re-enable (a demand sent with the driver off carried no current)
+and with readings older than the demand in force (soft_ecu.diagnostics_kernel.DEMANDS_KEPT)."""
 
 import math
 
@@ -22,11 +23,36 @@ def test_a_reading_taken_while_the_driver_was_off_does_not_trip_after_the_re_ena
     assert _sample(diag, 1.0, 1.0, controlling=True) == FaultCode.NONE
 
 
+def test_readings_up_to_three_samples_older_than_the_re_enable_do_not_trip():
+    # a starved plant or bus (the vcan tier's VM): the reading still the driver-off one for three samples
+    diag = Diagnostics(DesignModel(), 0.02)
+    assert _sample(diag, 0.0, 1.0, controlling=False) == FaultCode.NONE
+    assert [_sample(diag, 0.0, 1.0, controlling=True) for _ in range(3)] == [FaultCode.NONE] * 3
+    assert _sample(diag, 1.0, 1.0, controlling=True) == FaultCode.NONE
+
+
 def test_a_coil_that_stays_without_current_once_driven_still_trips():
     diag = Diagnostics(DesignModel(), 0.02)
     _sample(diag, 0.0, 1.0, controlling=False)
-    _sample(diag, 0.0, 1.0, controlling=True)
+    assert [_sample(diag, 0.0, 1.0, controlling=True) for _ in range(3)] == [FaultCode.NONE] * 3
     assert _sample(diag, 0.0, 1.0, controlling=True) == FaultCode.CURRENT_MISMATCH
+
+
+def test_a_coil_that_fails_while_driven_trips_at_its_first_reading():
+    diag = Diagnostics(DesignModel(), 0.02)
+    assert [_sample(diag, 1.0, 1.0, controlling=True) for _ in range(10)] == [FaultCode.NONE] * 10
+    assert _sample(diag, 0.0, 1.0, controlling=True) == FaultCode.CURRENT_MISMATCH
+
+
+def test_a_reading_near_any_of_the_kept_demands_passes_and_one_near_none_trips():
+    demands = [1.0, 1.5, 2.0, 2.0]  # a fast rise: the reading may lag by three samples
+    diag = Diagnostics(DesignModel(), 0.02)
+    for demand in demands:
+        assert _sample(diag, 1.0, demand, controlling=True) == FaultCode.NONE  # the first demand's current
+    diag = Diagnostics(DesignModel(), 0.02)
+    for demand in demands:
+        _sample(diag, demand, demand, controlling=True)
+    assert _sample(diag, 1.0, 2.0, controlling=True) == FaultCode.CURRENT_MISMATCH  # 1.0 A is four samples old
 
 
 def test_at_one_millisecond_the_re_enable_transient_is_far_from_the_threshold():
