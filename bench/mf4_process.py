@@ -32,6 +32,7 @@ import struct
 import subprocess
 import sys
 import threading
+import time
 from datetime import datetime
 from pathlib import Path
 from typing import Sequence
@@ -46,6 +47,7 @@ _HEAD = struct.Struct("<cI")
 _READY = json.dumps({"ready": True})  #: the child's first line once asammdf is imported
 SAVE_TIMEOUT_S = 120.0
 READY_TIMEOUT_S = 30.0  #: the longest a realtime run waits for the child's imports
+STOP_POLL_S = 0.05  #: how often that wait looks at the run's stop flag (Ctrl-C)
 
 
 def open_mf4_writer(path: Path, dbc: Path | None = None, width: int = 8, *, child: bool = False):
@@ -87,15 +89,16 @@ class MF4Process:
             return None
         return cls(process, Path(path), width)
 
-    def wait_ready(self, timeout_s: float = READY_TIMEOUT_S) -> bool:
+    def wait_ready(self, timeout_s: float = READY_TIMEOUT_S, stop: threading.Event | None = None) -> bool:
         """Wait until the child has imported asammdf (or found it missing): True then; False when it
-        has not within ``timeout_s`` (a later call waits again) or it ended first."""
+        has not within ``timeout_s`` or before ``stop`` was set (a later call waits again), or it ended first."""
         if self._ready is not None:
             return self._ready
         stdout = self._process.stdout
-        readable, _, _ = select.select([stdout], [], [], timeout_s)
-        if not readable:
-            return False
+        end = time.monotonic() + timeout_s
+        while not select.select([stdout], [], [], max(0.0, min(STOP_POLL_S, end - time.monotonic())))[0]:
+            if time.monotonic() >= end or (stop is not None and stop.is_set()):
+                return False
         line = stdout.readline().decode(errors="replace")
         self._ready = bool(line.strip())  # an empty read: the child ended without a word
         if self._ready:

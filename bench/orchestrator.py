@@ -228,7 +228,8 @@ class Orchestrator:
             # would eat the run's time), and no frame it hears is older than the epoch.
             if self.clock == "realtime":
                 self.driver = RealtimeDriver(self, self.options.realtime)
-                recorder.wait_for_mf4_writer()  # its child's imports done before the first deadline
+                recorder.wait_for_mf4_writer(self.stop_event)  # its child's imports done before the first deadline
+                self._check_stop()
                 self.driver.prepare()  # its slow set-up (a full collection, mlockall) before t = 0
                 self.epoch = recorder.start_clock()  # t = 0 of frames and headers
                 self.epoch_monotonic_ns = time.monotonic_ns()

@@ -393,12 +393,13 @@ class Recorder(can.Listener):
                 raise OutputError(f"{self.path}: cannot write the bus log: {exc.strerror or exc}") from exc
         return ms / 1000
 
-    def wait_for_mf4_writer(self) -> None:
+    def wait_for_mf4_writer(self, stop: threading.Event | None = None) -> None:
         """Wait (bounded) until a child process writing ``bus.mf4`` has its imports done: a realtime run
         calls this before its t = 0, so that the child's start-up does not share the cores with the
-        run's first deadlines. A child slower than that is told in the log; the run goes on."""
+        run's first deadlines. A child slower than that is told in the log; the run goes on. ``stop``
+        set (Ctrl-C) ends the wait at once."""
         wait_ready = getattr(self._mf4, "wait_ready", None)
-        if wait_ready is not None and not wait_ready():
+        if wait_ready is not None and not wait_ready(stop=stop) and not (stop is not None and stop.is_set()):
             log.warning("%s: the process writing it was not ready within %g s; the run starts while it loads "
                         "asammdf", self.path.with_name(MF4_NAME), READY_TIMEOUT_S)
 

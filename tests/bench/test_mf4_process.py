@@ -219,6 +219,23 @@ def test_a_child_that_dies_in_its_imports_is_not_ready_and_its_save_says_why(tmp
         child.save(tmp_path / "bus.mf4", START)
 
 
+def test_the_wait_for_a_slow_child_ends_when_the_run_is_stopped(tmp_path, monkeypatch):
+    import threading
+    import time
+
+    _without_asammdf(tmp_path, monkeypatch, "import time\ntime.sleep(600)\n")  # its imports never end
+    child = MF4Process.start(tmp_path / "bus.mf4", None, 8)
+    stop = threading.Event()
+    threading.Timer(0.2, stop.set).start()  # Ctrl-C during the wait
+    began = time.monotonic()
+    try:
+        assert child.wait_ready(300, stop=stop) is False
+        assert time.monotonic() - began < 150  # the stop ended it, not the 300 s bound
+    finally:
+        child._process.kill()
+        child.close()
+
+
 def test_a_realtime_run_starts_its_clock_once_the_mf4_child_is_ready(tmp_path, monkeypatch):
     from bench.orchestrator import Orchestrator, RunOptions
     from bench.recorder import Recorder
@@ -228,8 +245,8 @@ def test_a_realtime_run_starts_its_clock_once_the_mf4_child_is_ready(tmp_path, m
     events = []
     wait, start_clock = Recorder.wait_for_mf4_writer, Recorder.start_clock
 
-    def waiting(self):
-        wait(self)
+    def waiting(self, stop=None):
+        wait(self, stop)
         events.append(("mf4 child ready", self._mf4._ready))
 
     def starting(self):
