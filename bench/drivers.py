@@ -46,6 +46,9 @@ FLUSH_PERIOD_S = 0.05  #: at most this much wall time unflushed in lockstep
 #: realtime: the "flush log" task's period: a flush writes the ASC lines of the frames since the
 #: last (about 1.4 us a frame) in the loop's slack, which must hold it: 10 ms of frames is ~70 us
 FLUSH_PERIOD_REALTIME_S = 0.01
+#: the log copies (BLF, MF4) of a realtime run: a piece every 1 ms of slack while a chunk waits;
+#: forced when this many chunks (64 frames each) wait, so that memory stays bounded
+COPY_PERIOD_REALTIME_S, COPIES_PENDING_URGENT = 0.001, 4
 BENCH_PERIOD_S = 1e-3  #: the bench node's step period in realtime (its events are on a 1 ms grid)
 #: the ACT phase's offset after the SENSE deadlines, as a fraction of the shortest node period: the
 #: ECU samples 250 us after the plant's 1 ms deadline, once the plant and bench have done their work
@@ -220,16 +223,35 @@ class LockstepDriver:
 # -- realtime ---------------------------------------------------------------------------------
 @dataclass
 class Task:
-    """Housekeeping of the realtime loop: run every ``period_s``, when its cost fits the slack."""
+    """Housekeeping of the realtime loop: run every ``period_s``, when its cost fits the slack.
+
+    Its cost fits when twice its worst cost so far (plus the margin) does; a task made of pieces of
+    unlike cost (``by_mean``) is judged by twice its mean instead: its worst piece, the rarest, would
+    never fit. A task with ``waiting`` is due only while that says work waits, and overdue when
+    ``urgent`` says so (instead of four periods after it was due)."""
 
     name: str
     period_s: float
     run: Callable[[], None]
+    waiting: Callable[[], bool] | None = None
+    urgent: Callable[[], bool] | None = None
+    by_mean: bool = False
     due_ns: int = 0
     runs: int = 0
     cost_max_ns: int = 0
     cost_total_ns: int = 0
     forced: int = 0  #: runs without the slack for it (overdue by 4 periods)
+
+    def need_ns(self) -> int:
+        """The slack this task wants before it runs unforced (the margin aside)."""
+        if self.by_mean and self.runs:
+            return 2 * self.cost_total_ns // self.runs
+        return 2 * self.cost_max_ns
+
+    def overdue(self, now_ns: int) -> bool:
+        if self.urgent is not None:
+            return self.urgent()
+        return now_ns - self.due_ns > 4 * self.period_s * 1e9
 
     def summary(self) -> dict:
         return {"runs": self.runs, "forced": self.forced, "cost_mean_s": self.cost_total_ns / self.runs * 1e-9
@@ -247,10 +269,10 @@ class Housekeeping:
 
     def __call__(self, now_ns: int, slack_ns: int) -> None:
         for task in self.tasks:
-            if now_ns < task.due_ns:
+            if now_ns < task.due_ns or (task.waiting is not None and not task.waiting()):
                 continue
-            overdue = now_ns - task.due_ns > 4 * task.period_s * 1e9
-            if not overdue and slack_ns < 2 * task.cost_max_ns + self.margin_ns:
+            overdue = task.overdue(now_ns)
+            if not overdue and slack_ns < task.need_ns() + self.margin_ns:
                 continue
             start = time.monotonic_ns()
             try:
@@ -314,6 +336,9 @@ class RealtimeDriver:
         self.housekeeping = hk = Housekeeping([
             Task("stop flag", 0.01, lambda: hk.halt.set() if run.stop_event.is_set() else None),
             Task("flush log", FLUSH_PERIOD_REALTIME_S, recorder.flush),
+            Task("log copies", COPY_PERIOD_REALTIME_S, recorder.copy_step, by_mean=True,
+                 waiting=lambda: recorder.copies_pending() > 0,
+                 urgent=lambda: recorder.copies_pending() >= COPIES_PENDING_URGENT),
             Task("watch nodes", 0.05, self._watch),
             Task("progress", 0.1, run.progress),
         ])

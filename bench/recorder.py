@@ -30,6 +30,7 @@ is good when it is not.
 
 from __future__ import annotations
 
+import collections
 import io
 import logging
 import re
@@ -64,9 +65,13 @@ PART = ".part"  #: the suffix of the BLF log while it is written
 #: take each frame as it is logged instead, so that no chunk of that work lands on one deadline of
 #: the nodes' loop; the copies' chunks are large there too (their fixed cost paid rarely).
 CHUNK_LOCKSTEP, CHUNK_REALTIME = 4096, 64
+#: realtime chunks that may wait for their copies (:meth:`Recorder.copy_step`); with more, a frame's
+#: record hands them on itself: the memory stays bounded when nothing calls copy_step
+PENDING_CHUNKS_MAX = 64
 END_MARKER = "End TriggerBlock"
-#: realtime: python-can's BLF options for containers compressed in the nodes' loop: a quarter of its
-#: default size, zlib's fastest level (a default 128 KiB container took 4 ms to compress here)
+#: realtime: python-can's BLF options for containers compressed in the nodes' loop's slack (a piece of
+#: :meth:`Recorder.copy_step`): a quarter of its default size, zlib's fastest level (a default 128 KiB
+#: container took 4 ms to compress here, one of these 0.4-0.7 ms)
 REALTIME_BLF = {"compression_level": 1, "max_container_size": 32 * 1024}
 #: a frame's flags in a :class:`FrameChunk`
 RX, EXTENDED, FD, BRS = 1, 2, 4, 8
@@ -238,7 +243,9 @@ class _BLFWriter(can.BLFWriter):
         self._worker = ThreadPoolExecutor(1, thread_name_prefix="blf") if background else None
         self._in_flight: Future | None = None
 
-    def add_chunk(self, chunk: FrameChunk) -> None:
+    def add_chunk(self, chunk: FrameChunk, cut: bool = True) -> None:
+        """Add a chunk's objects; ``cut=False`` leaves the full containers to :meth:`cut` (a realtime
+        run's housekeeping does the two apart: each fits the loop's slack, together they may not)."""
         fd = chunk.flag(FD)
         if not fd.any():
             blob = self._objects(chunk, _BLF_CLASSIC, CAN_MESSAGE, slice(None), 8).tobytes()
@@ -254,15 +261,25 @@ class _BLFWriter(can.BLFWriter):
             blob = b"".join(at[r] for r in range(len(chunk)))
         self.stop_timestamp = float(chunk.t[-1])
         if self._worker is None:
-            self._add_objects(blob, len(chunk))
+            self._add_objects(blob, len(chunk), cut)
         else:
             self._wait()
-            self._in_flight = self._worker.submit(self._add_objects, blob, len(chunk))
+            self._in_flight = self._worker.submit(self._add_objects, blob, len(chunk), cut)
 
-    def _add_objects(self, blob: bytes, count: int) -> None:
+    def _add_objects(self, blob: bytes, count: int, cut: bool = True) -> None:
         self._buffer.append(blob)
         self._buffer_size += len(blob)
         self.object_count += count
+        if cut:
+            self.cut()
+
+    @property
+    def cut_due(self) -> bool:
+        """A whole container is buffered (:meth:`cut` would write it)."""
+        return self._buffer_size >= self.max_container_size
+
+    def cut(self) -> None:
+        """Compress and write every whole container buffered."""
         while self._buffer_size >= self.max_container_size:
             self._flush()  # python-can's own: one container of max_container_size, the rest kept
 
@@ -351,6 +368,10 @@ class Recorder(can.Listener):
         self._new_columns()
         self._in_asc = 0  #: pending frames whose lines are in the ASC log
         self._chunk = CHUNK_LOCKSTEP if lockstep else CHUNK_REALTIME
+        #: realtime: chunks cut from the columns whose copies are still to be made, a piece per
+        #: :meth:`copy_step` (the loop's housekeeping), never on a frame's way to the nodes
+        self._deferred = not lockstep
+        self._pending: collections.deque[_PendingChunk] = collections.deque()
         self._fd = fd
         self._blf = None
         self._mf4 = None
@@ -445,6 +466,9 @@ class Recorder(can.Listener):
                 for call in self._frame_calls:
                     call(frame)
             if len(self._data) >= self._chunk:
+                if self._deferred and len(self._pending) < PENDING_CHUNKS_MAX:
+                    self._cut()
+                    return
                 try:
                     self._hand_on()
                 except OSError as exc:
@@ -453,8 +477,55 @@ class Recorder(can.Listener):
     def _new_columns(self) -> None:
         self._t, self._ids, self._flags, self._data = array("d"), array("I"), array("B"), []
 
+    def _cut(self) -> None:
+        """The columns become a pending chunk (its ASC lines, BLF and MF4 copies to come); new columns."""
+        self._pending.append(_PendingChunk(self._chunk_of_columns(), self._in_asc))
+        self._new_columns()
+        self._in_asc = 0
+
+    def _chunk_of_columns(self) -> FrameChunk:
+        return FrameChunk(np.frombuffer(self._t, np.float64), np.frombuffer(self._ids, np.uint32),
+                          np.frombuffer(self._flags, np.uint8), self._data)
+
+    def copies_pending(self) -> int:
+        """Chunks cut whose copies are not made yet (realtime: :meth:`copy_step` makes them)."""
+        return len(self._pending)
+
+    def copy_step(self) -> None:
+        """One piece of the oldest pending chunk's copies: its ASC lines (with every older line), its
+        BLF objects, the BLF containers they filled, or its MF4 records. A realtime run's housekeeping
+        calls this in the loop's slack: each piece costs a few hundred microseconds at most, the
+        whole hand-on of a chunk up to 1.3 ms (measured), more than the slack before the ECU's sample."""
+        with self._lock:
+            if self._closed or not self._pending:
+                return
+            try:
+                self._copy_piece(self._pending[0])
+            except OSError as exc:
+                raise OutputError(f"{self.path}: cannot write the bus log: {exc.strerror or exc}") from exc
+
+    def _copy_piece(self, pending: "_PendingChunk") -> None:
+        chunk = pending.chunk
+        if pending.asc < len(chunk):
+            self._write_pending_asc()
+        elif pending.stage == _PendingChunk.BLF:
+            if self._blf is None:
+                self._open_copies()
+            self._blf.add_chunk(chunk, cut=False)
+            self._last_frame_t = float(chunk.t[-1])
+            pending.stage = _PendingChunk.CUT if self._blf.cut_due else _PendingChunk.MF4
+        elif pending.stage == _PendingChunk.CUT:
+            self._blf.cut()
+            pending.stage = _PendingChunk.MF4
+        else:
+            self._add_mf4(chunk)
+            self._pass_to_sinks(chunk)
+            self._pending.popleft()
+
     def _write_asc(self) -> None:
-        """The ASC lines of the pending frames not written yet (under the lock)."""
+        """The ASC lines of the pending frames not written yet (under the lock): the pending chunks'
+        first, then the columns'."""
+        self._write_pending_asc()
         n = len(self._data)
         if n > self._in_asc:
             k = self._in_asc
@@ -462,18 +533,33 @@ class Recorder(can.Listener):
                                       self._data[k:])
             self._in_asc = n
 
+    def _write_pending_asc(self) -> None:
+        for pending in self._pending:
+            chunk, k = pending.chunk, pending.asc
+            if k < len(chunk):
+                self._writer.write_frames(chunk.t[k:].tolist(), chunk.arbitration_id[k:].tolist(),
+                                          chunk.flags[k:].tolist(), chunk.data[k:])
+                pending.asc = len(chunk)
+
     def _hand_on(self) -> None:
-        """The pending frames to the ASC log (what is not there yet), the BLF and MF4 writers and the sinks (under the lock)."""
+        """The pending frames to the ASC log (what is not there yet), the BLF and MF4 writers and the
+        sinks (under the lock): the pending chunks' remaining pieces first, then the columns."""
+        while self._pending:
+            self._copy_piece(self._pending[0])
         if not self._data:
             return
         self._write_asc()
-        chunk = FrameChunk(np.frombuffer(self._t, np.float64), np.frombuffer(self._ids, np.uint32),
-                           np.frombuffer(self._flags, np.uint8), self._data)
+        chunk = self._chunk_of_columns()
         self._new_columns()  # the chunk keeps the old ones
         self._in_asc = 0
         if self._blf is None:
             self._open_copies()
         self._blf.add_chunk(chunk)
+        self._add_mf4(chunk)
+        self._last_frame_t = float(chunk.t[-1])
+        self._pass_to_sinks(chunk)
+
+    def _add_mf4(self, chunk: FrameChunk) -> None:
         if self._mf4 is not None:
             try:
                 self._mf4.add(chunk)
@@ -481,7 +567,8 @@ class Recorder(can.Listener):
                 self.notes.append(f"{MF4_NAME} not written: {exc}")
                 self._mf4.close()
                 self._mf4 = None
-        self._last_frame_t = float(chunk.t[-1])
+
+    def _pass_to_sinks(self, chunk: FrameChunk) -> None:
         frames = None
         for chunk_call, frame_call in self._chunk_calls:
             if chunk_call is not None:
@@ -562,6 +649,16 @@ class Recorder(can.Listener):
         path = self.path.with_name(BLF_NAME)
         self._blf_part.replace(path)
         self.written.append(path)
+
+
+class _PendingChunk:
+    """A chunk cut in realtime and how far its copies are: ASC rows written, then the stage."""
+
+    BLF, CUT, MF4 = range(3)
+    __slots__ = ("chunk", "asc", "stage")
+
+    def __init__(self, chunk: FrameChunk, asc: int):
+        self.chunk, self.asc, self.stage = chunk, asc, self.BLF
 
 
 def _chunk_call(sink):

@@ -139,3 +139,55 @@ def test_a_realtime_run_prepares_before_t0_and_leaves_the_process_as_it_found_it
     realtime = result.metrics["run"]["realtime"]
     assert realtime["phase_offset_s"] == pytest.approx(0.25e-3)
     assert set(realtime["nodes"]) == {"BENCH", "PLANT", "ECU"}
+
+
+# -- the housekeeping in the loop's slack ---------------------------------------------------------
+def _pieces(vt, costs_us: list[int]):
+    """A task's run: each call takes the next cost of ``costs_us`` of virtual time."""
+    done = []
+
+    def run():
+        vt.now += costs_us[len(done) % len(costs_us)] * 1000
+        done.append(vt.now)
+    return run, done
+
+
+def test_a_task_of_unlike_pieces_runs_in_the_long_slack_by_its_mean_cost(vt, monkeypatch):
+    from bench import drivers
+    monkeypatch.setattr(drivers, "time", vt)
+    costs = [100, 100, 100, 100, 100, 900]  # a BLF container now and then among short pieces
+    run, done = _pieces(vt, costs)
+    never = lambda: False  # noqa: E731 (never forced: the slack alone decides)
+    pieces = drivers.Task("copies", 0.0, run, by_mean=True, urgent=never)
+    worst = drivers.Task("worst", 0.0, _pieces(vt, costs)[0], urgent=never)
+    hk = drivers.Housekeeping([pieces], margin_ns=50_000)
+    for _ in range(7):
+        hk(vt.now, 700 * 1000)  # the slack after the ECU's sample
+    assert len(done) == 7 and pieces.need_ns() == 2 * 1_500_000 // 7
+    hk(vt.now, 200 * 1000)  # the slack between the plant's step and the ECU's sample: not enough
+    assert len(done) == 7
+    hk_worst = drivers.Housekeeping([worst], margin_ns=50_000)
+    for _ in range(7):
+        hk_worst(vt.now, 700 * 1000)
+    assert worst.runs == 6  # judged by its worst cost (900 us) it no longer fits 700 us unforced
+
+
+def test_a_task_waits_for_work_and_runs_without_slack_when_urgent(vt, monkeypatch):
+    from bench import drivers
+    monkeypatch.setattr(drivers, "time", vt)
+    backlog = [0]
+    run, done = _pieces(vt, [300])
+    task = drivers.Task("copies", 0.001, run, by_mean=True, waiting=lambda: backlog[0] > 0,
+                        urgent=lambda: backlog[0] >= 4)
+    hk = drivers.Housekeeping([task])
+    vt.now += 10 * MS  # long overdue by its period: nothing waits, so it does not run
+    hk(vt.now, 900 * 1000)
+    assert not done
+    backlog[0] = 1
+    hk(vt.now, 900 * 1000)
+    assert len(done) == 1 and task.forced == 0
+    hk(vt.now + 2 * MS, 100 * 1000)  # too little slack, not urgent
+    assert len(done) == 1
+    backlog[0] = 4
+    hk(vt.now + 2 * MS, 0)
+    assert len(done) == 2 and task.forced == 1

@@ -119,3 +119,48 @@ def test_a_flush_puts_every_frame_so_far_in_the_log_before_its_chunk_is_full(tmp
         [(m.arbitration_id, bytes(m.data), is_rx, m.is_fd) for m, _, is_rx in frames]
     recorder.close()
     assert read_bus_log(tmp_path / "bus.asc").complete
+
+
+def test_a_realtime_recorder_makes_its_copies_in_pieces_off_the_frames_path(tmp_path):
+    """In realtime a full chunk is only cut when a frame is logged; its ASC lines, BLF objects, BLF
+    containers and MF4 records are made a piece per copy_step (the loop's housekeeping), in order."""
+    recorder = Recorder(tmp_path, lockstep=False)
+    frames = [(can.Message(arbitration_id=0x100 + k % 16, data=k.to_bytes(4, "little"), is_extended_id=False),
+               k * 1e-4, bool(k % 2)) for k in range(3000)]
+    for msg, t, rx in frames[:640]:
+        recorder.record(msg, t, rx)
+    assert recorder.copies_pending() == 10 and recorder._blf is None  # nothing copied on the frames' path
+    recorder.flush()  # the ASC lines of the pending chunks and of the columns, in order
+    assert len(read_bus_log(tmp_path / "bus.asc").frames) == 640
+    steps = 0
+    for msg, t, rx in frames[640:]:
+        recorder.record(msg, t, rx)
+        if recorder.copies_pending():
+            recorder.copy_step()
+            steps += 1
+    while recorder.copies_pending():
+        recorder.copy_step()
+        steps += 1
+    assert steps >= 2 * (3000 // 64)  # BLF objects and MF4 records apart, at least
+    recorder.close()
+    reading = read_bus_log(tmp_path / "bus.asc")
+    assert reading.complete
+    assert [(f.arbitration_id, f.data, f.is_rx) for f in reading.frames] == \
+        [(m.arbitration_id, bytes(m.data), rx) for m, _, rx in frames]
+    blf = blf_relative(tmp_path / "bus.blf")
+    assert [(m.arbitration_id, bytes(m.data), m.is_rx) for m in blf] == \
+        [(m.arbitration_id, bytes(m.data), rx) for m, _, rx in frames]
+    assert all(abs(m.timestamp - t) < 1e-6 for m, (_, t, _) in zip(blf, frames))
+
+
+def test_realtime_chunks_waiting_for_copies_are_bounded_without_housekeeping(tmp_path):
+    from bench.recorder import CHUNK_REALTIME, PENDING_CHUNKS_MAX
+
+    recorder = Recorder(tmp_path, lockstep=False)
+    n = CHUNK_REALTIME * (PENDING_CHUNKS_MAX + 3)
+    for k in range(n):
+        recorder.record(can.Message(arbitration_id=0x10, data=k.to_bytes(4, "little"), is_extended_id=False),
+                        k * 1e-4, is_rx=True)
+        assert recorder.copies_pending() <= PENDING_CHUNKS_MAX
+    recorder.close()
+    assert len(blf_relative(tmp_path / "bus.blf")) == n
