@@ -232,7 +232,11 @@ class RealtimeRunner:
         for k, phase in enumerate(self._phases):
             for m in phase:
                 m.offset_ns = k * self.phase_offset_ns
-        self._receivers = list(receivers) if receivers is not None else [node_receiver(n) for n in nodes]
+        receivers = list(receivers) if receivers is not None else [node_receiver(n) for n in nodes]
+        self._receivers = receivers
+        #: each hosted node's receivers, and those of no hosted node (delivered at every delivery)
+        self._receivers_of = {name: [r for r in receivers if r[2] == name] for name in self.members}
+        self._unowned = [r for r in receivers if r[2] not in self.members]
         self.spin_ns = int(spin_s * 1e9)
         self.idle = idle
         self._t0: int | None = None
@@ -267,17 +271,22 @@ class RealtimeRunner:
         while not stop.is_set():
             deadline = min(m.next_due for m in members)
             if end_ns is not None and deadline > end_ns:
-                return
+                break
             self._sleep_until(deadline)
             for phase in self._phases:
-                self._deliver()
-                for m in phase:
-                    if m.next_due <= deadline:
+                due = [m for m in phase if m.next_due <= deadline]
+                if due:
+                    self._deliver(due)
+                    for m in due:
                         self._step(m)
-            self._deliver()
+            # frames now go to the nodes due next; the others' wait in their queues: the bench's record
+            # and checks of the plant's frames come after the ECU's sample, not between them
+            upcoming = min(m.next_due for m in members)
+            self._deliver([m for m in members if m.next_due == upcoming])
             if self.idle is not None:
                 now = self.now_ns()
-                self.idle(now, min(m.next_due for m in members) - now)
+                self.idle(now, upcoming - now)
+        self._deliver()  # every frame still queued (the last ones of the run) to what takes it
 
     def _step(self, m: _Member) -> None:
         start = self.now_ns()
@@ -301,9 +310,14 @@ class RealtimeRunner:
             stats.overruns += behind
             m.next_due += behind * m.period_ns
 
-    def _deliver(self) -> None:
+    def _deliver(self, members: list[_Member] | None = None) -> None:
+        """Hand queued frames to their takers: every receiver's, or those of ``members`` and of no hosted node."""
         now = self.now_ns()
-        for bus, take, name in self._receivers:
+        if members is None:
+            receivers = self._receivers
+        else:
+            receivers = [r for m in members for r in self._receivers_of[m.node.NAME]] + self._unowned
+        for bus, take, name in receivers:
             try:
                 while (msg := bus.recv(0)) is not None:
                     take(msg, now)

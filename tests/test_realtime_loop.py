@@ -102,6 +102,49 @@ def test_a_stall_skips_the_missed_deadlines_and_counts_them(vt):
     assert runner.stats.overruns == 2 and runner.stats.lateness.max_ns == 510_000
 
 
+class Queue:
+    """A bus handle's queue: ``recv(0)`` as python-can's."""
+
+    def __init__(self):
+        self.frames: list = []
+
+    def recv(self, timeout=None):
+        return self.frames.pop(0) if self.frames else None
+
+
+def test_frames_for_a_node_not_due_next_wait_until_after_the_act_sample(vt):
+    """The bench's taker (its log and checks) of the plant's frames costs time: it runs after the
+    ECU's sample, before the bench's own next step, and never between the plant's step and the ECU's."""
+    bench_q, ecu_q = Queue(), Queue()
+    plant = Node("PLANT", Phase.SENSE, vt, compute_ns=100_000)
+    bench = Node("BENCH", Phase.SENSE, vt, compute_ns=10_000)
+    ecu = Node("ECU", Phase.ACT, vt, compute_ns=20_000)
+    plant_step = plant.step
+
+    def step(now_ns):
+        plant_step(now_ns)
+        bench_q.frames.append(now_ns)  # its sensor frame, heard by the bench and the ECU
+        ecu_q.frames.append(now_ns)
+    plant.step = step
+    taken, ecu_taken = [], []
+
+    def bench_take(frame, now_ns):
+        vt.now += 200_000  # the bench's record and checks of one frame
+        taken.append((frame, now_ns))
+
+    receivers = [(bench_q, bench_take, "BENCH"), (ecu_q, lambda f, now: ecu_taken.append(f), "ECU"),
+                 (Queue(), lambda f, now: None, "PLANT")]
+    runner = RealtimeRunner([bench, plant, ecu], periods={"PLANT": 1e-3, "BENCH": 1e-3, "ECU": 1e-3},
+                            receivers=receivers, phase_offset_s=250e-6)
+    runner.run(threading.Event(), 0.01)
+    stats = runner.all_stats()
+    assert stats["ECU"].lateness.max_ns == 0 and stats["ECU"].overruns == 0  # 100 + 10 + 200 us > 250 us before
+    assert ecu_taken == plant.steps  # the ECU has each sensor frame before its sample
+    assert [f for f, _ in taken] == plant.steps  # every frame reaches the bench, the last at the run's end
+    # each frame of tick k taken after the ECU's sample of tick k and before the bench's step of tick k + 1
+    assert all(ecu.steps[k] < now < bench.steps[k + 1] for k, (_, now) in enumerate(taken[:-1]))
+
+
 @pytest.mark.parametrize("offset", [0.5e-3, 1e-3, -1e-6, True])
 def test_an_offset_that_does_not_fit_the_period_is_refused(vt, offset):
     nodes = [Node("PLANT", Phase.SENSE, vt), Node("ECU", Phase.ACT, vt)]
