@@ -18,6 +18,7 @@ verdict of record is computed from the bus log at the end (``print_summary``).
 
 from __future__ import annotations
 
+import bisect
 import logging
 import math
 import os
@@ -63,6 +64,7 @@ class RunningFigures:
     def __init__(self, shifts, duration: float | None = None, points: int = 240):
         self.shifts = tuple(shifts)
         self.per_shift = [ShiftSoFar() for _ in self.shifts]
+        self._windows = [(s.t_request, s.t_request + _DURATION_FRACTION[s.command] * s.T) for s in self.shifts]
         self.last_t = -math.inf
         #: the whole run, decimated to about ``points`` samples (the live trace keeps only 0.4 s)
         self.history: dict[str, list[float]] = {k: [] for k in TRACE_KEYS}
@@ -71,7 +73,9 @@ class RunningFigures:
 
     def ingest(self, trace: dict) -> None:
         ts = trace.get("t", [])
-        for k, t in enumerate(ts):
+        xs, x_refs = trace.get("x"), trace.get("x_ref")
+        for k in range(bisect.bisect_right(ts, self.last_t), len(ts)):  # the points not seen (times ascend)
+            t = ts[k]
             if t <= self.last_t:
                 continue
             self.last_t = t
@@ -82,15 +86,15 @@ class RunningFigures:
             j = self._shift_at(t)
             if j is None:
                 continue
-            e = abs(trace["x"][k] - trace["x_ref"][k])
+            e = abs(xs[k] - x_refs[k])
             s = self.per_shift[j]
             s.n += 1
             s.sum_sq += e * e
             s.max_abs = max(s.max_abs, e)
 
     def _shift_at(self, t: float) -> int | None:
-        for j, s in enumerate(self.shifts):
-            if s.t_request <= t <= s.t_request + _DURATION_FRACTION[s.command] * s.T:
+        for j, (start, end) in enumerate(self._windows):
+            if start <= t <= end:
                 return j
         return None
 

@@ -25,8 +25,6 @@
 
 from __future__ import annotations
 
-import bisect
-import itertools
 import logging
 import threading
 import time
@@ -71,8 +69,9 @@ class CycleTimes:
     Memory does not grow with the run: one counter per microsecond up to
     :data:`HISTOGRAM_LIMIT_NS` and one above it. A quantile is the upper edge of the microsecond in
     which it falls (never below the true value), the maximum itself when that is smaller. Counts
-    are also kept per block of 1024 bins, so that a quantile walks at most 64 blocks and one block's
-    bins (about 1100 steps, tens of microseconds), cheap enough for a live dashboard's snapshot.
+    are also kept per block of 1024 bins, so that a quantile walks at most 64 blocks and then one block's
+    bins up to the quantile's (a few hundred steps for a lateness p99), cheap enough for a live
+    dashboard's snapshot.
     """
 
     _BINS = HISTOGRAM_LIMIT_NS // 1000
@@ -108,9 +107,11 @@ class CycleTimes:
             if seen + in_block < rank:
                 seen += in_block
                 continue
-            first = b << self._BLOCK_BITS
-            running = itertools.accumulate(self.counts[first:first + (1 << self._BLOCK_BITS)], initial=seen)
-            i = first + bisect.bisect_left(list(running), rank) - 1  # the bin where the count reaches the rank
+            counts, i = self.counts, b << self._BLOCK_BITS
+            seen += counts[i]
+            while seen < rank:  # to the bin where the count reaches the rank (a live p99 is in its first few
+                i += 1  # hundred bins: a walk stops there, a whole block's running sums cost ~40 us)
+                seen += counts[i]
             return self.max_ns if i >= self._BINS else min((i + 1) * 1000, self.max_ns)
         return self.max_ns
 

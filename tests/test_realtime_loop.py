@@ -234,3 +234,23 @@ def test_a_task_waits_for_work_and_runs_without_slack_when_urgent(vt, monkeypatc
     backlog[0] = 4
     hk(vt.now + 2 * MS, 0)
     assert len(done) == 2 and task.forced == 1
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_a_distributions_quantiles_are_the_upper_edge_of_the_sampled_microsecond(seed):
+    import math
+    import random
+
+    from hil_common.clock import HISTOGRAM_LIMIT_NS, CycleTimes
+
+    rng = random.Random(seed)
+    times, values = CycleTimes(), []
+    for _ in range(rng.randint(1, 4000)):  # mostly tens of microseconds, a tail past the histogram's end
+        v = int(rng.expovariate(1 / rng.choice([2e4, 2e5, 3e6, 9e7]))) - (rng.random() < 0.01)
+        times.add(v)
+        values.append(max(v, 0))
+    values.sort()
+    for q in (1e-6, 0.1, 0.5, 0.9, 0.99, 0.999, 1.0):
+        v = values[max(1, math.ceil(q * len(values))) - 1]
+        expected = times.max_ns if v >= HISTOGRAM_LIMIT_NS else min((v // 1000 + 1) * 1000, times.max_ns)
+        assert times.quantile_ns(q) == expected, (q, v)
