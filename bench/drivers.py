@@ -48,7 +48,7 @@ FLUSH_PERIOD_S = 0.05  #: at most this much wall time unflushed in lockstep
 FLUSH_PERIOD_REALTIME_S = 0.01
 #: the log copies (BLF, MF4) of a realtime run: a piece every 1 ms of slack while a chunk waits;
 #: forced when this many chunks (64 frames each) wait, so that memory stays bounded
-COPY_PERIOD_REALTIME_S, COPIES_PENDING_URGENT = 0.001, 4
+COPY_PERIOD_REALTIME_S, COPIES_PENDING_URGENT = 0.001, 8
 BENCH_PERIOD_S = 1e-3  #: the bench node's step period in realtime (its events are on a 1 ms grid)
 #: the ACT phase's offset after the SENSE deadlines, as a fraction of the shortest node period: the
 #: ECU samples 250 us after the plant's 1 ms deadline, once the plant and bench have done their work
@@ -335,7 +335,7 @@ class RealtimeDriver:
         receivers = [(bench.bus, bench_taker(bench, recorder), bench.NAME)] + [node_receiver(n) for n in host.hosted]
         self.housekeeping = hk = Housekeeping([
             Task("stop flag", 0.01, lambda: hk.halt.set() if run.stop_event.is_set() else None),
-            Task("flush log", FLUSH_PERIOD_REALTIME_S, recorder.flush),
+            Task("flush log", FLUSH_PERIOD_REALTIME_S, recorder.flush, by_mean=True),  # its lines vary in number
             Task("log copies", COPY_PERIOD_REALTIME_S, recorder.copy_step, by_mean=True,
                  waiting=lambda: recorder.copies_pending() > 0,
                  urgent=lambda: recorder.copies_pending() >= COPIES_PENDING_URGENT),
