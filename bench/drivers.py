@@ -240,7 +240,7 @@ class Task:
     runs: int = 0
     cost_max_ns: int = 0
     cost_total_ns: int = 0
-    forced: int = 0  #: runs without the slack for it (overdue by 4 periods)
+    forced: int = 0  #: runs without the slack for it (overdue: four periods, or ``urgent``)
 
     def need_ns(self) -> int:
         """The slack this task wants before it runs unforced (the margin aside)."""

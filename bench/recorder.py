@@ -370,7 +370,6 @@ class Recorder(can.Listener):
         self._chunk = CHUNK_LOCKSTEP if lockstep else CHUNK_REALTIME
         #: realtime: chunks cut from the columns whose copies are still to be made, a piece per
         #: :meth:`copy_step` (the loop's housekeeping), never on a frame's way to the nodes
-        self._deferred = not lockstep
         self._pending: collections.deque[_PendingChunk] = collections.deque()
         self._fd = fd
         self._blf = None
@@ -466,7 +465,7 @@ class Recorder(can.Listener):
                 for call in self._frame_calls:
                     call(frame)
             if len(self._data) >= self._chunk:
-                if self._deferred and len(self._pending) < PENDING_CHUNKS_MAX:
+                if not self.lockstep and len(self._pending) < PENDING_CHUNKS_MAX:
                     self._cut()
                     return
                 try:

@@ -315,9 +315,14 @@ class RealtimeRunner:
         """Hand queued frames to their takers: every receiver's, or those of ``members`` and of no hosted node."""
         now = self.now_ns()
         if members is None:
-            receivers = self._receivers
-        else:
-            receivers = [r for m in members for r in self._receivers_of[m.node.NAME]] + self._unowned
+            self._hand(self._receivers, now)
+            return
+        for m in members:
+            self._hand(self._receivers_of[m.node.NAME], now)
+        self._hand(self._unowned, now)
+
+    @staticmethod
+    def _hand(receivers: list[Receiver], now: int) -> None:
         for bus, take, name in receivers:
             try:
                 while (msg := bus.recv(0)) is not None:
