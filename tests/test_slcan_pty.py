@@ -84,5 +84,14 @@ def test_plant_process_on_an_slcan_serial_device_serves_a_lockstep_shift(tmp_pat
             adapter.shutdown()
         if bus is not None:
             bus.shutdown()
-        bridge.terminate()
-        bridge.wait(30)
+        _end(bridge)
+
+
+def _end(proc: subprocess.Popen) -> None:
+    """Terminate a helper; one that outlives SIGTERM by 30 s is killed (then only a hung kernel fails it)."""
+    proc.terminate()
+    try:
+        proc.wait(30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(30)
