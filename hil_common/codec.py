@@ -20,11 +20,12 @@ import math
 from dataclasses import dataclass
 
 import cantools.database.errors as cantools_errors
+import numpy as np
 from cantools.database.can import Database, Message
 
 from hil_common.contract import load_database
 from hil_common.errors import DecodeError, EncodeError, must_be
-from hil_common.fastcodec import compile_message
+from hil_common.fastcodec import compile_message, field_layout
 
 
 @dataclass(frozen=True)
@@ -83,6 +84,35 @@ class MessageCodec:
         self._fields = _layout(message)
         #: the generated path of hil_common.fastcodec, for what the layout above cannot carry
         self._generated = compile_message(message) if self._fields is None else None
+        #: (encode_frame, layout, buf, state) of the array path; False: none; None: not built yet
+        self._kernel: tuple | None | bool = None
+
+    def array(self) -> np.ndarray:
+        """A value array for :meth:`encode_clipped` (one float per signal, in :attr:`signal_names`'
+        order); raises ValueError when the message needs the dict's path (see :meth:`takes_arrays`)."""
+        if not self.takes_arrays:
+            raise ValueError(must_be(f"{self.name}", "a message of integer signals with finite ranges, "
+                                     "up to 8 bytes, not multiplexed (the compiled path)", "another", literal=True))
+        return np.zeros(len(self.signal_names))
+
+    @property
+    def takes_arrays(self) -> bool:
+        """True when :meth:`encode_clipped` packs a value array through the compiled kernel."""
+        if self._kernel is None:
+            self._kernel = self._build_kernel()
+        return bool(self._kernel)
+
+    def _build_kernel(self) -> tuple | bool:
+        from hil_common import frame_kernel  # numba: only for the nodes (export and log tools never load it)
+
+        if self.message.is_multiplexed() or any(s.is_float for s in self.message.signals):
+            return False
+        fields = [field_layout(s, self.length) for s in self.message.signals]
+        if not frame_kernel.carried(fields, self.length):
+            return False
+        layout = frame_kernel.layout(frame_kernel.header_row(self.length, None, len(fields)),
+                                     [frame_kernel.encode_row(f) for f in fields])
+        return frame_kernel.encode_frame, layout, np.zeros(self.length, np.uint8), np.zeros(2, np.int64)
 
     @property
     def has_fast_path(self) -> bool:
@@ -106,9 +136,15 @@ class MessageCodec:
     def encode_clipped(self, signals: dict[str, float]) -> tuple[bytes, tuple[str, ...]]:
         """Like :meth:`encode`, but a value outside its range (or not finite) is clipped to the range.
 
+        Args:
+            signals: value by signal name, or an array from :meth:`array` (every signal, in
+                :attr:`signal_names`' order).
+
         Returns:
             The payload and the names of the signals that were clipped (empty when none was).
         """
+        if type(signals) is np.ndarray:
+            return self._encode_array(signals)
         clipped: list[str] = []
         if self._fields is not None:
             return self._pack(signals, clipped), tuple(clipped)
@@ -120,6 +156,19 @@ class MessageCodec:
                 values[lim.name] = _clip(values[lim.name], lim.minimum, lim.maximum)
                 clipped.append(lim.name)
         return self.encode_cantools(values), tuple(clipped)
+
+    def _encode_array(self, values: np.ndarray) -> tuple[bytes, tuple[str, ...]]:
+        if not self.takes_arrays:
+            raise EncodeError(must_be(f"{self.name} values", "a dict by signal name (no compiled path)",
+                                      "an array", literal=True))
+        if values.shape != (len(self.signal_names),) or values.dtype != np.float64:
+            raise EncodeError(must_be(f"{self.name} values", f"{len(self.signal_names)} float64 values "
+                                      f"{self.signal_names}", f"{values.dtype} of shape {values.shape}", literal=True))
+        encode_frame, layout, buf, state = self._kernel
+        mask = encode_frame(values, layout, buf, state)
+        if mask:
+            return buf.tobytes(), tuple(name for i, name in enumerate(self.signal_names) if mask >> i & 1)
+        return buf.tobytes(), ()
 
     def _pack(self, signals: dict[str, float], clipped: list[str] | None) -> bytes:
         """The fast path; out-of-range values raise, or are clipped and named in ``clipped``."""

@@ -474,8 +474,9 @@ class NodeABC(abc.ABC):
         Args:
             name: a message this node sends.
             values: a mapped message's quantities (SI, bench codes; extra ones are ignored), or
-                every signal of one of the bench's own messages. A multiplexed message is sent
-                with its pages in turn.
+                every signal of one of the bench's own messages (by name, or as the array of
+                :meth:`hil_common.codec.MessageCodec.array`). A multiplexed message is sent with
+                its pages in turn.
             now_ns: the node's time.
             clip: clip values outside their signal's range (counted in :attr:`tx_stats`) instead
                 of raising :class:`EncodeError`; periodic frames, which carry what the node's

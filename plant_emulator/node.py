@@ -41,7 +41,7 @@ from plant_emulator.config import PlantConfig
 from plant_emulator.fault_frames import (CHANNEL_QUANTITY, FaultRequest, fault_request, fault_type_of,
                                          invalid_raw_writer)
 from plant_emulator.faults import FaultKind, FaultSpec
-from plant_emulator.plant import READING_INDEX, TRUTH_INDEX, Plant, PlantSample
+from plant_emulator.plant import READING_INDEX, TRUTH_INDEX, Mode, Plant, PlantSample
 from plant_emulator.sensors import SensorConfig
 
 log = logging.getLogger(__name__)
@@ -54,6 +54,11 @@ FAULT_TYPES = tuple(PlantFault)
 _FREEZE, _CRC_CORRUPT = PlantFault.SENSOR_COUNTER_FREEZE, PlantFault.SENSOR_CRC_CORRUPT
 CONFIG_NONE, CONFIG_APPLIED, CONFIG_REFUSED = ConfigState.NONE, ConfigState.APPLIED, ConfigState.REFUSED
 DEFAULT_COMMAND_TIMEOUT_FACTOR = 10.0
+#: PLANT_STATUS's signals in the order _status_values gives them (the DBC's)
+_STATUS_SIGNALS = ("DriverState", "HysteresisMode", "ActiveFault", "CommandTimeouts", "CommandE2EErrors",
+                   "PlantFramesRejected", "PlantValuesClipped", "PlantConfigState", "PlantTime")
+#: the piston's mode as Plant's values carry it (plant.Mode's value, a float) -> PLANT_STATUS.HysteresisMode
+_HYSTERESIS_CODE = {float(mode.value): float(HysteresisMode[mode.name]) for mode in Mode}
 #: where each sensor and truth quantity sits in Plant.values (what quantities() gives by name)
 PLANT_VALUE_INDEX = {"clutch_position": READING_INDEX["x"], "chamber_pressure": READING_INDEX["p2"],
                      "supply_pressure": READING_INDEX["ps"], "valve_current": READING_INDEX["i"],
@@ -129,6 +134,12 @@ class PlantNode(NodeABC):
         #: the periodic messages packed straight from Plant.values (only real quantities; others take the dict)
         for name in self.sensor_messages + self.truth_messages:
             self.tx[name].source = self.tx[name].encoder.source_kernel(PLANT_VALUE_INDEX)
+        #: PLANT_STATUS's signals filled in place and packed in one compiled call (None: the dict's path)
+        status = self.tx.get("PLANT_STATUS")
+        self._status_array = status.codec.array() if status is not None and status.codec.takes_arrays and \
+            status.codec.signal_names == _STATUS_SIGNALS else None
+        self._e2e_commands = [self.monitors[n].e2e.counters for n in self.command_messages
+                              if self.monitors[n].e2e is not None]
 
     def _set_periods(self, sensor_s: float | None, truth_s: float | None, sensor_what: str, truth_what: str) -> None:
         """Give every sensor message ``sensor_s`` and every truth message ``truth_s`` (None: keep its own)."""
@@ -216,7 +227,7 @@ class PlantNode(NodeABC):
 
     def _compose(self, name: str, now_ns: int) -> dict[str, float] | None:
         if name == "PLANT_STATUS":
-            return self._status()
+            return self._status_values()
         if name in self._sensor_set:
             missing = self.plant.frames_missing
             if missing and any(self.mapping.binding(CHANNEL_QUANTITY[c]).message == name for c in missing
@@ -250,13 +261,25 @@ class PlantNode(NodeABC):
             encoder.alive = (frozen - 1) % encoder.spec.alive_counter[1]
 
     def _status(self) -> dict[str, float]:
-        e2e_errors = sum(self.monitors[n].e2e.counters.errors for n in self.command_messages
-                         if self.monitors[n].e2e is not None)
-        return {"DriverState": self.driver_state, "HysteresisMode": HysteresisMode[self.sample.truth.mode.name],
-                "ActiveFault": self._active_fault(), "CommandTimeouts": min(self.command_timeouts, 255),
-                "CommandE2EErrors": min(e2e_errors, 255), "PlantFramesRejected": min(self.frames_rejected, 63),
-                "PlantValuesClipped": min(self.values_clipped, 63), "PlantConfigState": self.config_state,
-                "PlantTime": round(self._sim_ns * 1e-9, 3) % 16777.0}
+        """PLANT_STATUS's signals now, by name."""
+        values = self._status_values()
+        return dict(zip(_STATUS_SIGNALS, values.tolist())) if type(values) is not dict else values
+
+    def _status_values(self):
+        """PLANT_STATUS's signals now: its array filled in place (a status frame every 10 ms is the
+        plant cycle's most expensive one: a dict of enumerations and a Python pack cost 15-25 us more
+        than the other cycles, the plant's p99), or a dict where the codec has no compiled path."""
+        errors = 0
+        for counters in self._e2e_commands:
+            errors += counters.errors
+        values = (self.driver_state, _HYSTERESIS_CODE[self._truth[9]], self._active_fault(),
+                  min(self.command_timeouts, 255), min(errors, 255), min(self.frames_rejected, 63),
+                  min(self.values_clipped, 63), self.config_state, round(self._sim_ns * 1e-9, 3) % 16777.0)
+        array = self._status_array
+        if array is None:
+            return dict(zip(_STATUS_SIGNALS, values))
+        array[:] = values
+        return array
 
     def _mangle(self, name: str, data):
         if self._invalid_now and name in self._sensor_set:

@@ -42,6 +42,47 @@ def test_fast_path_is_bit_exact_with_cantools(mc):
     check()
 
 
+ARRAYS = [mc for mc in CODEC.by_name.values() if mc.takes_arrays]
+
+
+def _any_values(mc):
+    """Values in and out of each signal's range (a tenth of the span beyond either end), NaN among them."""
+    fields = {}
+    for s in mc.message.signals:
+        span = s.maximum - s.minimum
+        fields[s.name] = st.one_of(st.floats(s.minimum - span / 10, s.maximum + span / 10), st.just(float("nan")),
+                                   st.sampled_from([s.minimum, s.maximum]))
+    return st.fixed_dictionaries(fields)
+
+
+def test_the_status_and_lockstep_messages_take_value_arrays():
+    for name in ("PLANT_STATUS", "LOCKSTEP_SYNC", "LOCKSTEP_ACK_PLANT", "SHIFT_REQUEST"):
+        assert CODEC[name].takes_arrays, name
+    assert not CODEC["PLANT_FAULT"].takes_arrays  # a float signal: no compiled path
+    with pytest.raises(ValueError, match="PLANT_FAULT"):
+        CODEC["PLANT_FAULT"].array()
+
+
+@pytest.mark.parametrize("mc", ARRAYS, ids=[mc.name for mc in ARRAYS])
+def test_a_value_array_packs_as_the_dict_does_clipping_included(mc):
+    @settings(max_examples=300, deadline=None)
+    @given(_any_values(mc))
+    def check(values):
+        array = mc.array()
+        array[:] = [values[name] for name in mc.signal_names]
+        assert mc.encode_clipped(array) == mc.encode_clipped(values)
+
+    check()
+
+
+def test_a_value_array_of_the_wrong_shape_is_named():
+    mc = CODEC["PLANT_STATUS"]
+    with pytest.raises(EncodeError, match="PLANT_STATUS values.*9 float64"):
+        mc.encode_clipped(mc.array()[:3])
+    with pytest.raises(EncodeError, match="PLANT_STATUS values.*float64"):
+        mc.encode_clipped(mc.array().astype("int64"))
+
+
 @pytest.mark.parametrize("mc", FAST, ids=[mc.name for mc in FAST])
 def test_fast_decode_matches_cantools_on_arbitrary_bytes(mc):
     @settings(max_examples=200, deadline=None)

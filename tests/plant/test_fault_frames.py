@@ -11,7 +11,7 @@ from bench.node_host import build_plant_node
 from bench.scenario import from_dict
 from hil_common.bus import embedded_settings, open_bus
 from hil_common.codec import Codec
-from hil_common.enums import PLANT_KIND_BASE, PlantFault
+from hil_common.enums import PLANT_KIND_BASE, HysteresisMode, PlantFault
 from hil_common.errors import ConfigError
 from plant_emulator.fault_frames import fault_request, fault_signals
 from plant_emulator.faults import Channel, FaultKind, FaultSpec
@@ -146,3 +146,23 @@ def test_a_scenario_fault_names_its_channel_and_is_checked_before_the_run():
                          ({"type": "SENSOR_NOISE", "channel": "POSITION", "value": 1e-5, "seed": 200}, "seed")):
         with pytest.raises(ConfigError, match=words.replace("[", r"\[").replace("]", r"\]")):
             from_dict({**base, "fault": [{"at": 0.1, **fault}]})
+
+
+def test_the_status_frame_carries_the_plants_mode_time_and_fault(plant_and_peer):
+    """PLANT_STATUS as sent (its signals packed from an array in one compiled call) against the node's
+    own figures, frame by frame, while the piston moves out and back and a fault is on."""
+    node, peer = plant_and_peer
+    mc, seen = CODEC["PLANT_STATUS"], set()
+    _send(node, fault="SENSOR_OFFSET", channel="POSITION", value=1e-3)
+    for ms in range(1, 601):
+        node.demand = node.plant.i_rest + (0.4 if ms < 300 else -0.4)
+        node.step(ms * MS)
+        while (m := peer.recv(0)) is not None:
+            if m.arbitration_id != mc.frame_id:
+                continue
+            status = mc.decode(bytes(m.data))
+            mode = HysteresisMode[node.sample.truth.mode.name]
+            assert status["HysteresisMode"] == mode and status["PlantTime"] == pytest.approx(ms * 1e-3)
+            assert status["ActiveFault"] == PlantFault.SENSOR_OFFSET and status["DriverState"] == node.driver_state
+            seen.add(mode)
+    assert {HysteresisMode.SLIP_FORWARD, HysteresisMode.SLIP_BACKWARD} <= seen, seen
