@@ -126,7 +126,15 @@ class MessageCodec:
         return EncodeError(must_be(f"{self.name}.{name}", "given to encode the message", "nothing", literal=True))
 
     def encode(self, signals: dict[str, float]) -> bytes:
-        """Physical values to payload bytes; every signal must be given, finite and in range."""
+        """Physical values to payload bytes; every signal must be given, finite and in range
+        (``signals``: by name, or an array from :meth:`array`)."""
+        if type(signals) is np.ndarray:
+            data, clipped = self._encode_array(signals)
+            if clipped:
+                i = self.signal_names.index(clipped[0])
+                lim = self._limits[i]
+                raise self._range_error(lim.name, lim.minimum, lim.maximum, float(signals[i]))
+            return data
         if self._fields is None:
             if self._generated is not None:
                 return self._generated.encode(signals)

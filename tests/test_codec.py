@@ -75,6 +75,15 @@ def test_a_value_array_packs_as_the_dict_does_clipping_included(mc):
     check()
 
 
+def test_a_strict_encode_of_a_value_array_names_the_value_out_of_range():
+    mc = CODEC["PLANT_STATUS"]
+    array = mc.array()
+    assert mc.encode(array) == mc.encode(dict(zip(mc.signal_names, array.tolist())))
+    array[mc.signal_names.index("CommandTimeouts")] = 256.0
+    with pytest.raises(EncodeError, match=r"PLANT_STATUS\.CommandTimeouts.*\[0, 255\].*256"):
+        mc.encode(array)
+
+
 def test_a_value_array_of_the_wrong_shape_is_named():
     mc = CODEC["PLANT_STATUS"]
     with pytest.raises(EncodeError, match="PLANT_STATUS values.*9 float64"):
