@@ -1,6 +1,7 @@
 """The ``clutch-bench`` console script: a Ctrl-C while the bench's modules are still loading ends
 quietly with the signal's status, like one at any later moment (:func:`bench.cli.main`); python-can
-is imported without its MDF classes where the command does not need them (:mod:`bench.lean_import`);
+is imported without its MDF classes where the command does not need them (:mod:`bench.lean_import`),
+after a ``run`` has started its MF4 writer's child (:mod:`bench.prestart`);
 and the process ends without tearing the interpreter down (:func:`console`)."""
 
 from __future__ import annotations
@@ -13,6 +14,9 @@ import sys
 
 def main() -> int:
     try:
+        from bench import prestart
+
+        prestart.for_command_line(sys.argv[1:])  # first: the child's imports overlap this process's
         from bench.lean_import import prepare
 
         prepare(sys.argv[1:])

@@ -13,9 +13,14 @@ and writes ``bus.mf4`` when told to save. What the file holds is the same as in-
 A child that ends without being told to save (the run was killed, or ended without logs) writes
 nothing: like an in-process stream, a killed run leaves no ``bus.mf4``.
 
+The CLI's ``run`` starts the child before its own imports (:mod:`bench.prestart`: the child's
+imports then take the other core while this process's take one, instead of still running when a
+short lockstep run ends); :meth:`MF4Process.start` takes that child when one is waiting, else
+starts one.
+
 Pipe protocol, child's stdin: messages of a 1-byte kind and a 4-byte little-endian length, then
-the payload: ``C`` a chunk (count, timestamps, records), ``S`` save (JSON: path, ISO start), ``Q``
-quit without saving. The child says ``{"ready": true}`` on stdout once it has imported asammdf
+the payload: ``O`` open, first (JSON: width, the DBC's path or null), ``C`` a chunk (count,
+timestamps, records), ``S`` save (JSON: path, ISO start), ``Q`` quit without saving. The child says ``{"ready": true}`` on stdout once it has imported asammdf
 (``{"missing": ...}`` instead when asammdf is not installed) and answers ``S`` with one JSON line:
 ``{"path": ...}`` or ``{"error": ..., "errno": ...}``. A realtime run waits for the first line
 before its t = 0 (:meth:`MF4Process.wait_ready`): the child's imports (seconds on a slow machine)
@@ -23,6 +28,11 @@ would otherwise share the cores with the run's first deadlines.
 """
 
 from __future__ import annotations
+
+if __name__ == "__main__":  # the child ignores Ctrl-C from its first import on: the run decides (it saves)
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 import json
 import logging
@@ -39,6 +49,7 @@ from typing import Sequence
 
 import numpy as np
 
+from bench import prestart
 from bench.mf4 import MISSING, frame_records, record_dtype
 
 log = logging.getLogger(__name__)
@@ -81,13 +92,18 @@ class MF4Process:
 
     @classmethod
     def start(cls, path: Path, dbc: Path | None, width: int) -> "MF4Process | None":
-        try:
-            process = subprocess.Popen([sys.executable, "-m", "bench.mf4_process", str(width), str(dbc or "")],
-                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-        except OSError as exc:
-            log.warning("%s not written: no process to write it (%s)", path, exc)
-            return None
-        return cls(process, Path(path), width)
+        """The writer of ``path``: the child the CLI started ahead (:mod:`bench.prestart`), else a new one."""
+        process = prestart.take()
+        if process is None:
+            try:
+                process = prestart.spawn()
+            except OSError as exc:
+                log.warning("%s not written: no process to write it (%s)", path, exc)
+                return None
+        writer = cls(process, Path(path), width)
+        request = json.dumps({"width": width, "dbc": None if dbc is None else str(dbc)}).encode()
+        writer._outbox.put(_HEAD.pack(b"O", len(request)) + request)
+        return writer
 
     def wait_ready(self, timeout_s: float = READY_TIMEOUT_S, stop: threading.Event | None = None) -> bool:
         """Wait until the child has imported asammdf (or found it missing): True then; False when it
@@ -184,20 +200,24 @@ class MF4Process:
             self._process.stdin = None  # closed here: communicate() then only reads the answer
 
 
-def serve(width: int, dbc: Path | None) -> int:
-    """The child: append the chunks read from stdin, save when asked (see the module docstring)."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the process group: the run decides
+def serve() -> int:
+    """The child: import asammdf, open the stream the first message asks for, append the chunks
+    read from stdin, save when asked (see the module docstring)."""
     source = sys.stdin.buffer
     try:
-        from bench.mf4 import MF4Stream
+        import asammdf  # noqa: F401  (what this child is for: the import, off the run's core, before it is asked)
 
-        stream = MF4Stream(dbc, width)
+        from bench.mf4 import MF4Stream
     except ImportError:
         _reply({"missing": MISSING})
         return 0
     _say(_READY)
+    head = source.read(_HEAD.size)
+    if len(head) < _HEAD.size or _HEAD.unpack(head)[0] != b"O":
+        return 0  # nobody took this child (or the run went away): nothing is written
+    request = json.loads(source.read(_HEAD.unpack(head)[1]))
+    width, dbc = request["width"], None if request["dbc"] is None else Path(request["dbc"])
+    stream = MF4Stream(dbc, width)
     dtype = record_dtype(width)
     try:
         while True:
@@ -236,4 +256,4 @@ def _say(line: str) -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(serve(int(sys.argv[1]), Path(sys.argv[2]) if sys.argv[2] else None))
+    sys.exit(serve())

@@ -98,18 +98,49 @@ def test_the_lean_import_leaves_asammdf_out_of_python_can_and_available_afterwar
 
 
 def test_a_cli_run_writes_its_mf4_without_loading_asammdf(tmp_path):
+    """... through the one child it started before importing its commands (bench.prestart)."""
     seen = _in_a_fresh_process(
         "import json, sys\n"
         f"sys.argv = ['clutch-bench', 'run', 'demo', '--no-dashboard', '--logs', {str(tmp_path)!r}]\n"
+        "from bench import prestart\n"
+        "spawned, spawn = [], prestart.spawn\n"
+        "prestart.spawn = lambda: spawned.append('bench.cli' in sys.modules) or spawn()\n"
         "from bench.entry import main\n"
         "code = main()\n"
-        "print(json.dumps({'code': code, 'asammdf': 'asammdf' in sys.modules}))\n")
-    assert seen == {"code": 0, "asammdf": False}
+        "print(json.dumps({'code': code, 'asammdf': 'asammdf' in sys.modules, 'spawned': spawned}))\n")
+    assert seen == {"code": 0, "asammdf": False, "spawned": [False]}
     (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
     content = _content(run / "bus.mf4")
     assert content["attachments"] == 1 and len(content["t"]) > 10000
     metrics = json.loads((run / "metrics.json").read_text())
     assert len(content["t"]) == metrics["log"]["frames"]
+
+
+def test_only_a_run_starts_the_child_ahead_and_one_nobody_takes_ends_writing_nothing(tmp_path, monkeypatch):
+    from bench import prestart
+
+    monkeypatch.setattr(prestart, "_waiting", None)
+    for argv in (["run", "--help"], ["report", "x"], ["-v", "sweep"], []):
+        prestart.for_command_line(argv)
+        assert prestart.take() is None, argv
+    prestart.for_command_line(["-v", "run", "demo"])
+    child = prestart.take()
+    assert child is not None and prestart.take() is None  # taken once
+    child.stdin.close()  # what this process's end does to it
+    out = child.stdout.read()
+    assert child.wait(120) == 0 and out.decode().splitlines() == ['{"ready": true}']
+
+
+def test_a_writer_takes_the_child_started_ahead(tmp_path, monkeypatch):
+    from bench import prestart
+
+    monkeypatch.setattr(prestart, "_waiting", None)
+    prestart.start()
+    ahead = prestart._waiting
+    child = MF4Process.start(tmp_path / "bus.mf4", None, 8)
+    assert child._process is ahead and prestart._waiting is None
+    child.add(_frames(20))
+    assert len(_content(child.save(tmp_path / "bus.mf4", START))["t"]) == 20
 
 
 def test_a_realtime_recorder_writes_its_mf4_in_a_child_and_hands_frames_on_one_by_one(tmp_path):
