@@ -93,10 +93,10 @@ class MF4Process:
     @classmethod
     def start(cls, path: Path, dbc: Path | None, width: int) -> "MF4Process | None":
         """The writer of ``path``: the child the CLI started ahead (:mod:`bench.prestart`), else a new one."""
-        process = prestart.take()
+        process = prestart.take(prestart.MF4)
         if process is None:
             try:
-                process = prestart.spawn()
+                process = prestart.spawn(prestart.MF4)
             except OSError as exc:
                 log.warning("%s not written: no process to write it (%s)", path, exc)
                 return None

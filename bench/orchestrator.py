@@ -41,6 +41,7 @@ from bench.bus_check import check_bus
 from bench.drivers import BUS_TIMING_SCOPES, LockstepDriver, RealtimeDriver
 from bench.metrics import accumulator, expected_periods, results
 from bench.node_host import NodeHost, build_ecu_node, build_plant_node  # noqa: F401  (public here too)
+from bench import prestart
 from bench.plot_worker import PlotWorker
 from bench.recorder import Recorder
 from bench.report import write_report
@@ -214,6 +215,8 @@ class Orchestrator:
             self._write_run_info()
             if self.clock == "lockstep" and self.options.plot_worker:
                 self.plotter = PlotWorker.start()
+            else:  # a realtime run draws its plots itself: no worker warming up beside its deadlines
+                prestart.discard(prestart.PLOTS)
             self.accumulator = accumulator(self.scenario)  # the figures, frame by frame as they are logged
             recorder = self.recorder = Recorder(self.run_dir, lockstep=self.clock == "lockstep",
                                                 log_epoch=self.options.log_epoch,

@@ -1,4 +1,5 @@
-"""The plots drawn by a worker process, started when a lockstep run starts.
+"""The plots drawn by a worker process, started when a lockstep run starts (by ``clutch-bench
+run`` before its own imports: :mod:`bench.prestart`).
 
 Importing matplotlib and drawing the first figure (fonts, caches) cost about as much CPU as a
 demo run's whole tick loop. A worker process started with the run does that on another core
@@ -21,6 +22,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from bench import prestart
 from bench.plot_data import PlotData
 
 log = logging.getLogger(__name__)
@@ -39,13 +41,15 @@ class PlotWorker:
 
     @classmethod
     def start(cls) -> "PlotWorker | None":
-        """A worker process warming up; None (plots drawn in this process) when it cannot be started."""
-        try:
-            process = subprocess.Popen([sys.executable, "-m", "bench.plot_worker"], stdin=subprocess.PIPE,
-                                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        except OSError as exc:
-            log.warning("no plot worker (%s): the plots are drawn after the run", exc)
-            return None
+        """A worker process warming up (the one the CLI started ahead, :mod:`bench.prestart`, when there
+        is one); None (plots drawn in this process) when it cannot be started."""
+        process = prestart.take(prestart.PLOTS)
+        if process is None:
+            try:
+                process = prestart.spawn(prestart.PLOTS)
+            except OSError as exc:
+                log.warning("no plot worker (%s): the plots are drawn after the run", exc)
+                return None
         return cls(process)
 
     def send(self, run_dir: Path, metrics: dict, data: PlotData) -> None:

@@ -1,13 +1,17 @@
-"""The MF4 writer's child process, started by the CLI's ``run`` before its own imports.
+"""The run's helper processes, started by the CLI's ``run`` before its own imports.
 
-A lockstep demo run is over about 0.4 s after its nodes are built, and the command then waited
-for the child that writes ``bus.mf4`` (:mod:`bench.mf4_process`): started with the run, it was
-still importing asammdf and pandas (about a second) when the run ended. Started here, before the
-CLI imports its commands (about a second as well), its imports take the other core while this
-process's take one. This module imports nothing but the standard library's ``subprocess``, so
-the child starts within milliseconds of the command line.
+A lockstep demo run is over about 0.4 s after its nodes are built, and the command then waited for
+its two helpers, each started with the run: the child that writes ``bus.mf4``
+(:mod:`bench.mf4_process`), still importing asammdf and pandas (about a second), and the plot
+worker (:mod:`bench.plot_worker`), still importing and warming up matplotlib. Started here,
+before the CLI imports its commands (about a second as well), their imports take the other core
+while this process's take one. This module imports nothing but the standard library's
+``subprocess``, so the helpers start within milliseconds of the command line.
 
-A child nobody takes reads the end of its stdin when this process ends, and writes nothing.
+:meth:`bench.mf4_process.MF4Process.start` and :meth:`bench.plot_worker.PlotWorker.start` take
+the helper waiting here, or start their own. A helper nobody takes reads the end of its stdin when
+this process ends, and writes nothing; a realtime run ends the plot worker at once
+(:func:`discard`: it draws its plots itself, after the loop).
 """
 
 from __future__ import annotations
@@ -18,42 +22,60 @@ import sys
 
 log = logging.getLogger(__name__)
 
-#: the commands whose runs write bus.mf4 through the child (bench.commands.run_cmd: mf4_process=True)
+MF4, PLOTS = "mf4", "plots"
+#: each helper: its module (run with ``python -m``), and whether its pipes carry text
+HELPERS = {MF4: ("bench.mf4_process", False), PLOTS: ("bench.plot_worker", True)}
+#: the commands whose runs use the helpers (bench.commands.run_cmd: mf4_process=True, a plot worker in lockstep)
 COMMANDS = frozenset({"run"})
 _HELP = frozenset({"-h", "--help"})
 
-_waiting: subprocess.Popen | None = None  #: the child started here, until a writer takes it
+_waiting: dict[str, subprocess.Popen] = {}  #: the helpers started here, until a run takes them
 
 
 def for_command_line(argv: list[str]) -> None:
-    """Start the child when the command line runs a scenario (not for ``--help``)."""
+    """Start the helpers when the command line runs a scenario (not for ``--help``; no plot worker
+    for ``--clock realtime``)."""
     command = next((word for word in argv if not word.startswith("-")), None)  # as bench.cli finds it
-    if command in COMMANDS and not _HELP.intersection(argv):
-        start()
+    if command not in COMMANDS or _HELP.intersection(argv):
+        return
+    start(MF4)
+    if not _realtime(argv):
+        start(PLOTS)
 
 
-def start() -> None:
-    """Start the MF4 child now (once), for :func:`take`."""
-    global _waiting
-    if _waiting is None:
+def _realtime(argv: list[str]) -> bool:
+    return "--clock=realtime" in argv or any(a == "--clock" and b == "realtime" for a, b in zip(argv, argv[1:]))
+
+
+def start(kind: str) -> None:
+    """Start helper ``kind`` now (once), for :func:`take`."""
+    if kind not in _waiting:
         try:
-            _waiting = spawn()
+            _waiting[kind] = spawn(kind)
         except OSError as exc:  # the run starts its own then, and says so if it cannot either
-            log.debug("no MF4 process started ahead of the run: %s", exc)
+            log.debug("no %s helper started ahead of the run: %s", kind, exc)
 
 
-def take() -> subprocess.Popen | None:
-    """The child :func:`start` started, still alive; None when there is none (start one then)."""
-    global _waiting
-    process, _waiting = _waiting, None
+def take(kind: str) -> subprocess.Popen | None:
+    """The helper :func:`start` started, still alive; None when there is none (start one then)."""
+    process = _waiting.pop(kind, None)
     if process is not None and process.poll() is not None:
-        log.debug("the MF4 process started ahead of the run ended (exit %s): %s", process.returncode,
-                  process.communicate()[1].decode(errors="replace").strip()[-500:])
+        log.debug("the %s helper started ahead of the run ended (exit %s): %s", kind, process.returncode,
+                  str(process.communicate()[1]).strip()[-500:])
         return None
     return process
 
 
-def spawn() -> subprocess.Popen:
-    """A new MF4 child (``python -m bench.mf4_process``), its pipes to this process."""
-    return subprocess.Popen([sys.executable, "-m", "bench.mf4_process"], stdin=subprocess.PIPE,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+def discard(kind: str) -> None:
+    """End helper ``kind`` if one is waiting (a run that does not use it)."""
+    process = _waiting.pop(kind, None)
+    if process is not None:
+        process.kill()
+        process.communicate()
+
+
+def spawn(kind: str) -> subprocess.Popen:
+    """A new helper ``kind`` (``python -m`` its module), its pipes to this process."""
+    module, text = HELPERS[kind]
+    return subprocess.Popen([sys.executable, "-m", module], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=text)

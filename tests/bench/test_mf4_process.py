@@ -104,11 +104,11 @@ def test_a_cli_run_writes_its_mf4_without_loading_asammdf(tmp_path):
         f"sys.argv = ['clutch-bench', 'run', 'demo', '--no-dashboard', '--logs', {str(tmp_path)!r}]\n"
         "from bench import prestart\n"
         "spawned, spawn = [], prestart.spawn\n"
-        "prestart.spawn = lambda: spawned.append('bench.cli' in sys.modules) or spawn()\n"
+        "prestart.spawn = lambda kind: spawned.append([kind, 'bench.cli' in sys.modules]) or spawn(kind)\n"
         "from bench.entry import main\n"
         "code = main()\n"
         "print(json.dumps({'code': code, 'asammdf': 'asammdf' in sys.modules, 'spawned': spawned}))\n")
-    assert seen == {"code": 0, "asammdf": False, "spawned": [False]}
+    assert seen == {"code": 0, "asammdf": False, "spawned": [["mf4", False], ["plots", False]]}
     (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
     content = _content(run / "bus.mf4")
     assert content["attachments"] == 1 and len(content["t"]) > 10000
@@ -116,31 +116,56 @@ def test_a_cli_run_writes_its_mf4_without_loading_asammdf(tmp_path):
     assert len(content["t"]) == metrics["log"]["frames"]
 
 
-def test_only_a_run_starts_the_child_ahead_and_one_nobody_takes_ends_writing_nothing(tmp_path, monkeypatch):
+def test_only_a_run_starts_the_helpers_ahead_and_one_nobody_takes_ends_writing_nothing(monkeypatch):
     from bench import prestart
 
-    monkeypatch.setattr(prestart, "_waiting", None)
+    monkeypatch.setattr(prestart, "_waiting", {})
     for argv in (["run", "--help"], ["report", "x"], ["-v", "sweep"], []):
         prestart.for_command_line(argv)
-        assert prestart.take() is None, argv
+        assert prestart._waiting == {}, argv
+    prestart.for_command_line(["run", "demo", "--clock", "realtime"])
+    assert set(prestart._waiting) == {"mf4"}  # no plot worker beside a realtime run's deadlines
+    prestart.discard("mf4")
     prestart.for_command_line(["-v", "run", "demo"])
-    child = prestart.take()
-    assert child is not None and prestart.take() is None  # taken once
+    assert set(prestart._waiting) == {"mf4", "plots"}
+    prestart.discard("plots")
+    child = prestart.take("mf4")
+    assert child is not None and prestart.take("mf4") is None and prestart._waiting == {}  # taken once
     child.stdin.close()  # what this process's end does to it
     out = child.stdout.read()
     assert child.wait(120) == 0 and out.decode().splitlines() == ['{"ready": true}']
 
 
-def test_a_writer_takes_the_child_started_ahead(tmp_path, monkeypatch):
+def test_the_run_takes_the_helpers_started_ahead(tmp_path, monkeypatch):
     from bench import prestart
+    from bench.plot_worker import PlotWorker
 
-    monkeypatch.setattr(prestart, "_waiting", None)
-    prestart.start()
-    ahead = prestart._waiting
-    child = MF4Process.start(tmp_path / "bus.mf4", None, 8)
-    assert child._process is ahead and prestart._waiting is None
+    monkeypatch.setattr(prestart, "_waiting", {})
+    prestart.start("mf4")
+    prestart.start("plots")
+    ahead = dict(prestart._waiting)
+    child, plots = MF4Process.start(tmp_path / "bus.mf4", None, 8), PlotWorker.start()
+    assert child._process is ahead["mf4"] and plots._process is ahead["plots"] and prestart._waiting == {}
+    plots.stop()
     child.add(_frames(20))
     assert len(_content(child.save(tmp_path / "bus.mf4", START))["t"]) == 20
+
+
+def test_a_realtime_run_ends_a_plot_worker_started_ahead(tmp_path, monkeypatch):
+    from bench import prestart
+    from bench.orchestrator import Orchestrator, RunOptions
+    from bench.scenario import from_dict
+    from hil_common.bus import embedded_settings
+
+    monkeypatch.setattr(prestart, "_waiting", {})
+    prestart.start("plots")
+    worker = prestart._waiting["plots"]
+    scenario = from_dict({"name": "rt", "clock": "realtime", "lead_in": 0.1, "ecu": {"Ts": 0.002},
+                          "shift": [{"command": "open", "T": 0.25, "dwell": 0.05}]})
+    result = Orchestrator(scenario, embedded_settings(), RunOptions(logs_dir=tmp_path, silence_limit_s=60.0)).run()
+    assert result.status == "completed", result.error
+    assert worker.poll() is not None and prestart._waiting == {}
+    assert (result.run_dir / "plots").is_dir()  # drawn by the run itself
 
 
 def test_a_realtime_recorder_writes_its_mf4_in_a_child_and_hands_frames_on_one_by_one(tmp_path):
