@@ -60,8 +60,10 @@ def take(kind: str) -> subprocess.Popen | None:
     """The helper :func:`start` started, still alive; None when there is none (start one then)."""
     process = _waiting.pop(kind, None)
     if process is not None and process.poll() is not None:
+        err = process.communicate()[1]
+        err = err.decode(errors="replace") if isinstance(err, bytes) else err
         log.debug("the %s helper started ahead of the run ended (exit %s): %s", kind, process.returncode,
-                  str(process.communicate()[1]).strip()[-500:])
+                  err.strip()[-500:])
         return None
     return process
 
