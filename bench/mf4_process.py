@@ -20,7 +20,8 @@ starts one.
 
 Pipe protocol, child's stdin: messages of a 1-byte kind and a 4-byte little-endian length, then
 the payload: ``O`` open, first (JSON: width, the DBC's path or null), ``C`` a chunk (count,
-timestamps, records), ``S`` save (JSON: path, ISO start), ``Q`` quit without saving. The child says ``{"ready": true}`` on stdout once it has imported asammdf
+timestamps, records), ``S`` save (JSON: path, ISO start), ``Q`` quit without saving. The child
+says ``{"ready": true}`` on stdout once it has imported asammdf
 (``{"missing": ...}`` instead when asammdf is not installed) and answers ``S`` with one JSON line:
 ``{"path": ...}`` or ``{"error": ..., "errno": ...}``. A realtime run waits for the first line
 before its t = 0 (:meth:`MF4Process.wait_ready`): the child's imports (seconds on a slow machine)
