@@ -36,7 +36,9 @@ How to add a law (``enhanced`` is the example to copy):
    parameters at p[int(p[P_LAW_OFF]) + j]. It returns i_ref; the delay is applied here.
 2. Add one branch to :func:`control_step`: ``elif law == LAW_<NAME>: i_ref = <name>_law(...)``.
 3. Register it at the end of this module: ``register_law(Law("<name>", LAW_<NAME>, "...",
-   pack_law=..., n_state=..., signal_names=(...), design_gains=..., sample_type=...))``.
+   pack_law=..., n_state=..., signal_names=(...), design_gains=..., sample_type=..., lookahead_s=...))``
+   (``lookahead_s(p)``: how far past row k it reads the reference, so that a lazily made
+   reference has those rows: ``ReferenceTrajectory.rows_through``).
    ``pack_law(design, gains, options, tables)`` returns the law's own parameter vector from
    ``options.law_params`` (and may add tables through ``tables.add``, keeping the offsets in its
    parameters); ``design_gains(design, Ts, w_x=, kp=, kx=)`` gives the law's default gains. The
@@ -99,6 +101,8 @@ class Law:
     design_gains: Callable[..., Gains] = design_gains
     #: NamedTuple type of ``signals.snapshot()`` (None: one made from the signal names)
     sample_type: type | None = None
+    #: the longest time past its sample's row the law reads the reference, from the packed ``p`` [s]
+    lookahead_s: Callable[[np.ndarray], float] = lambda p: 0.0
 
 
 LAWS: dict[str, Law] = {}
@@ -259,4 +263,4 @@ def control_step(ref, k, k_end, x_m, p2_m, ps_m, p, tab, state, out):
 register_law(Law("paper", LAW_PAPER, "the paper's backstepping controller (docs/model.md 7.2-7.4, gains of 7.8)"))
 register_law(Law("enhanced", LAW_ENHANCED, "the enhanced controller of issue 14 (soft_ecu.enhanced)",
                  pack_law=EL.pack_enhanced, n_state=EL.N_STATE, signal_names=EL.SIGNAL_NAMES,
-                 design_gains=EL.enhanced_gains, sample_type=EL.EnhancedSample))
+                 design_gains=EL.enhanced_gains, sample_type=EL.EnhancedSample, lookahead_s=EL.lookahead_s))

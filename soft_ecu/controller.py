@@ -214,6 +214,11 @@ class ClutchController:
         return control_step(self._ref1, 0, 1, float(x_m), float(p2_m), float(ps_m), self._p, self._tab,
                             self._state, self._out)
 
+    @property
+    def lookahead_rows(self) -> int:
+        """Reference rows the law reads past its sample's row (what a lazy reference must have made)."""
+        return int(math.floor(self.law.lookahead_s(self._p) / self.options.Tr + 1e-9)) + 1
+
     def step_at(self, ref: np.ndarray, k: int, x_m: float, p2_m: float, ps_m: float) -> float:
         """Run one sample at row ``k`` of the reference rows ``ref`` (float64[n, 4]); return i_out [A]."""
         return control_step(ref, k, ref.shape[0], float(x_m), float(p2_m), float(ps_m), self._p, self._tab,

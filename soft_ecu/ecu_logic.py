@@ -64,16 +64,16 @@ class _ActiveShift:
         return t - self.t_start
 
 
-def shift_trajectory(command: int, T: float, x_start: float, x_open: float = 8.0e-3) -> ReferenceTrajectory:
-    """The reference the ECU follows for a request served at t = 0 (also the bench's expectation)."""
+def shift_trajectory(command: int, T: float, x_start: float, x_open: float = 8.0e-3, *,
+                     lazy: bool = False) -> ReferenceTrajectory:
+    """The reference the ECU follows for a request served at t = 0 (also the bench's expectation);
+    ``lazy``: its rows made as they are read (the ECU's, so that serving a request costs no more
+    than a sample: :meth:`ReferenceTrajectory.rows_through`)."""
     # The tail lets the filter settle on the final set-point before the state machine moves on.
     profile = ShiftProfile(T=T, kind=KIND_OF_COMMAND[int(command)], t0=0.0, tail=SETTLE_TAIL_FRACTION * T,
                            x_open=x_open, x_start=x_start)
-    return _reference_from(profile, x_start)
-
-
-def _reference_from(profile: ShiftProfile, x_start: float) -> ReferenceTrajectory:
-    """The profile's reference with the generator at rest at ``x_start`` (the movement starts at once)."""
+    if lazy:
+        return ReferenceTrajectory.lazy(profile, x_start)
     t, r = profile.samples()
     vmax, amax, Tj = profile.bounds
     return ReferenceTrajectory(t[1] - t[0], t, r, generate_reference(r, vmax, amax, Tj, t[1] - t[0], x0=x_start))
@@ -113,6 +113,8 @@ class ClutchEcu:
             gains = tuning.gains if gains is None else gains
             params = {**tuning.params(), **params}
         self.controller = ClutchController(design, Ts, gains, computation_delay, law=controller, law_params=params)
+        #: the reference rows the law reads past the sample's own (a preview law's look-ahead)
+        self._rows_ahead = self.controller.lookahead_rows
         self.Ts = Ts
         self.x_open = x_open
         self.state = EcuState.INIT
@@ -146,7 +148,7 @@ class ClutchEcu:
             x_start = self.reference_at(t)
             close = ShiftCommand.CLOSE
             self.shift = _ActiveShift(close, CONTROLLED_CLOSE_T_S, t,
-                                      shift_trajectory(close, CONTROLLED_CLOSE_T_S, x_start, self.x_open))
+                                      shift_trajectory(close, CONTROLLED_CLOSE_T_S, x_start, self.x_open, lazy=True))
             self.state = EcuState.CLOSING
 
     def _serve_pending(self, t: float, fault_present: bool = False) -> None:
@@ -164,7 +166,7 @@ class ClutchEcu:
             if self.state != EcuState.FAULT:
                 self.fault = self.degraded or FaultCode.BAD_REQUEST
             return
-        self.shift = _ActiveShift(command, T, t, shift_trajectory(command, T, self.hold_ref, self.x_open))
+        self.shift = _ActiveShift(command, T, t, shift_trajectory(command, T, self.hold_ref, self.x_open, lazy=True))
         self.state = EcuState.CLOSING if command == ShiftCommand.CLOSE else EcuState.OPENING
         self.fault = self.degraded or FaultCode.NONE
         self.request_id = request_id
@@ -218,9 +220,9 @@ class ClutchEcu:
         if (shift.command == ShiftCommand.FULL_SHIFT and self.state == EcuState.OPENING
                 and elapsed >= OPEN_FRACTION * shift.T - BOUNDARY_SLACK_S):
             self.state = EcuState.CLOSING
-        if elapsed >= shift.reference.t[-1]:
+        if elapsed >= shift.reference.t_last:
             self._finish(shift)
-        return shift.reference.xvaj, k
+        return shift.reference.rows_through(k + self._rows_ahead), k
 
     def _finish(self, shift: _ActiveShift) -> None:
         self.shift = None
@@ -240,7 +242,8 @@ class ClutchEcu:
         if shift is None:
             return self.hold_ref
         reference = shift.reference
-        return float(reference.xvaj[reference.index(shift.elapsed(t)), 0])  # reference.sample(...)[0]
+        k = reference.index(shift.elapsed(t))
+        return float(reference.rows_through(k)[k, 0])  # reference.sample(...)[0]
 
     @property
     def x_ref(self) -> float:

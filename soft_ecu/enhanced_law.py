@@ -245,6 +245,12 @@ def _inverse(tab, ox, oy, n, a):
     return tab[ox + n - 1] if rising else tab[ox]
 
 
+def lookahead_s(p: np.ndarray) -> float:
+    """How far past its sample's row the law reads the reference [s] (its second window end)."""
+    e = p[int(p[L.P_LAW_OFF]):]
+    return float(e[E_PREVIEW] + (p[L.P_TS] if p[L.P_DELAY] != 0.0 else 0.0) + e[E_WINDOW])
+
+
 @njit(cache=True, inline="always")
 def _reference_ahead(ref, k, k_end, ahead, Tr):
     """(x*, v*, a*) at t_k + ahead: the row at or before, advanced exactly with its constant jerk.

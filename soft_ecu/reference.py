@@ -41,6 +41,7 @@ from numba import njit
 from hil_common.shift import CLOSE_FRACTION, DURATION_FRACTION, OPEN_FRACTION, SHIFT_KINDS
 
 TR_DEFAULT = 1e-4  #: reference generator period Tr [s]
+LAZY_CHUNK_ROWS = 256  #: rows a lazy ReferenceTrajectory makes at least per call (25.6 ms at Tr; ~10 us)
 #: a time within this of a profile's segment boundary is on the later segment [s]. The boundaries
 #: (t0 + 0.45 T, ...) often fall on a generator instant, where rounding of T would otherwise
 #: decide the side: the DBC's ShiftTime decodes 0.7 s as 0.7000000000000001 s, which without the
@@ -173,19 +174,21 @@ class ReferenceGenerator:
 
 
 # --------------------------------------------------------------------------- batch kernel
+#: the generator's state between two calls of _generate_rows: filter (xf, vf), the last raw
+#: sample, the jerk integrator (x, v, a) and the jerk buffer's position
+G_XF, G_VF, G_RPREV, G_X, G_V, G_A, G_POS = range(7)
+
+
 @njit(cache=True)
-def _generate_kernel(r, vmax, amax, N, Tr, x0, out):  # pragma: no cover - compiled
+def _generate_rows(r, vmax, amax, N, Tr, g, buf, out, k0, k1):  # pragma: no cover - compiled
+    """Rows k0 .. k1-1 of the generator over r, from its state ``g`` and jerk buffer ``buf``
+    (both updated): the rows in one call or in many are the same numbers."""
     U = amax
-    xf = x0
-    vf = 0.0
-    r_prev = x0
-    x = x0
-    v = 0.0
-    a = 0.0
-    buf = np.zeros(N)
-    pos = 0
+    xf, vf, r_prev = g[G_XF], g[G_VF], g[G_RPREV]
+    x, v, a = g[G_X], g[G_V], g[G_A]
+    pos = int(g[G_POS])
     Tj = N * Tr
-    for k in range(r.shape[0]):
+    for k in range(k0, k1):
         rk = r[k]
         r_dot = (rk - r_prev) / Tr
         e = xf - rk
@@ -214,6 +217,48 @@ def _generate_kernel(r, vmax, amax, N, Tr, x0, out):  # pragma: no cover - compi
         x = x + Tr * v + Tr * Tr / 2.0 * a + Tr**3 / 6.0 * j
         v = v + Tr * a + Tr * Tr / 2.0 * j
         a = a + Tr * j
+    g[G_XF], g[G_VF], g[G_RPREV] = xf, vf, r_prev
+    g[G_X], g[G_V], g[G_A] = x, v, a
+    g[G_POS] = pos
+
+
+_KIND_CODE = {"open": 0, "full": 1, "close": 2}  #: ShiftProfile.kind as _raw_samples takes it
+
+
+@njit(cache=True, inline="always")
+def _closing_at(s, since, T, x_kp, x_e):  # pragma: no cover - compiled
+    """_closing_array at one instant: the same conditions in the same order, the same expressions."""
+    edge = BOUNDARY_SLACK_S
+    if since < 0.25 * T - edge:
+        return x_kp
+    if since < 0.45 * T - edge:
+        return x_kp - (x_kp - x_e) * (s - 0.25) / 0.20
+    if since < CLOSE_FRACTION * T - edge:
+        return x_e * (CLOSE_FRACTION - s) / 0.10
+    return 0.0
+
+
+@njit(cache=True)
+def _raw_samples(kind, T, t0, x_open, x_kp, x_e, x_start, Tr, r, k0, k1):  # pragma: no cover - compiled
+    """r[k] = ShiftProfile.r_array(k * Tr) for k in k0 .. k1-1, element for element (t_k as np.arange(n) * Tr)."""
+    for k in range(k0, k1):
+        elapsed = k * Tr - t0
+        tau = elapsed / T
+        if kind == 0:
+            moving = x_open
+        elif kind == 1:
+            closing = _closing_at(tau - OPEN_FRACTION, elapsed - OPEN_FRACTION * T, T, x_kp, x_e)
+            moving = x_open if elapsed < OPEN_FRACTION * T - BOUNDARY_SLACK_S else closing
+        else:
+            moving = _closing_at(tau, elapsed, T, min(x_kp, x_start), min(x_e, x_start))
+        r[k] = x_start if elapsed < -BOUNDARY_SLACK_S else moving
+
+
+def _generator_state(x0: float, N: int) -> tuple[np.ndarray, np.ndarray]:
+    """The generator at rest at x0: its state and its (empty) jerk buffer."""
+    g = np.zeros(7)
+    g[G_XF] = g[G_RPREV] = g[G_X] = x0
+    return g, np.zeros(N)
 
 
 def generate_reference(r: np.ndarray, vmax: float, amax: float, Tj: float, Tr: float = TR_DEFAULT,
@@ -229,7 +274,8 @@ def generate_reference(r: np.ndarray, vmax: float, amax: float, Tj: float, Tr: f
     amax = _check_positive("amax", amax)
     N = jerk_length(Tj, Tr)
     out = np.empty((r.size, 4))
-    _generate_kernel(r, vmax, amax, N, float(Tr), float(r[0] if x0 is None else x0), out)
+    g, buf = _generator_state(float(r[0] if x0 is None else x0), N)
+    _generate_rows(r, vmax, amax, N, float(Tr), g, buf, out, 0, r.size)
     return out
 
 
@@ -321,31 +367,91 @@ def _closing_array(s: np.ndarray, since: np.ndarray, T: float, x_kp: float, x_e:
                       x_e * (CLOSE_FRACTION - s) / 0.10], 0.0)
 
 
-@dataclass(frozen=True)
 class ReferenceTrajectory:
-    """A precomputed reference: row k holds (x*, v*, a*, j*) at t_k = k*Tr."""
+    """A precomputed reference: row k holds (x*, v*, a*, j*) at t_k = k*Tr.
 
-    Tr: float
-    t: np.ndarray
-    r: np.ndarray
-    xvaj: np.ndarray  #: shape (n, 4)
+    A trajectory made by :meth:`lazy` computes its raw samples and runs its generator only as far
+    as it is read, :data:`LAZY_CHUNK_ROWS` rows or more at a time (:meth:`rows_through`): the ECU's
+    shift request then costs tens of microseconds instead of the whole shift's samples and rows at
+    once (0.6-1.9 ms for the demo's shifts, inside one control sample). The numbers are the same
+    either way (every step is elementwise or sequential); :attr:`xvaj` and :attr:`r` make whatever
+    is left.
+    """
+
+    __slots__ = ("Tr", "n", "t_last", "_t", "_r", "_rows", "_filled", "_generator", "_profile")
+
+    def __init__(self, Tr: float, t: np.ndarray, r: np.ndarray, xvaj: np.ndarray):
+        self.Tr, self._t, self._r = Tr, t, r
+        self.n, self.t_last = t.size, float(t[-1])  #: rows; t_{n-1} [s]
+        self._rows, self._filled, self._generator, self._profile = xvaj, len(xvaj), None, None
+
+    @classmethod
+    def lazy(cls, profile: "ShiftProfile", x0: float, Tr: float = TR_DEFAULT) -> "ReferenceTrajectory":
+        """The reference of ``profile`` at rate Tr with the generator at rest at ``x0``, made as it is read."""
+        n = int(math.ceil(profile.t_end / Tr - 1e-9)) + 1
+        vmax, amax, Tj = profile.bounds
+        N = jerk_length(Tj, Tr)
+        # not filled (np.empty: a request must not touch the whole shift's memory, 0.1-0.5 ms in a
+        # sample): a row is read only once made, tests/ecu/test_ecu_logic.py holds the law to that
+        trajectory = cls.__new__(cls)
+        trajectory.Tr, trajectory._t, trajectory._r = Tr, None, np.empty(n)
+        trajectory.n, trajectory.t_last = n, float((n - 1) * Tr)  # = np.arange(n)[-1] * Tr
+        trajectory._rows, trajectory._generator = np.empty((n, 4)), None
+        g, buf = _generator_state(float(x0), N)
+        trajectory._filled = 0
+        trajectory._profile = (_KIND_CODE[profile.kind], float(profile.T), float(profile.t0), float(profile.x_open),
+                               float(profile.x_kp), float(profile.x_e), float(profile.x_start), float(Tr))
+        trajectory._generator = (_check_positive("vmax", vmax), _check_positive("amax", amax), N, float(Tr), g, buf)
+        return trajectory
+
+    @property
+    def t(self) -> np.ndarray:
+        """The instants t_k = k Tr [s]."""
+        if self._t is None:
+            self._t = np.arange(self.n) * self.Tr
+        return self._t
+
+    @property
+    def r(self) -> np.ndarray:
+        """The raw set-point samples r_k."""
+        self.rows_through(len(self._rows) - 1)
+        return self._r
+
+    @property
+    def xvaj(self) -> np.ndarray:
+        """Every row, shape (n, 4)."""
+        return self.rows_through(len(self._rows) - 1)
+
+    def rows_through(self, k: int) -> np.ndarray:
+        """The rows (shape (n, 4)), made at least through row ``k``; rows past those made are not set."""
+        if k >= self._filled and self._generator is not None:
+            vmax, amax, N, Tr, g, buf = self._generator
+            start, end = self._filled, min(len(self._rows), max(k + 1, self._filled + LAZY_CHUNK_ROWS))
+            r = self._r
+            _raw_samples(*self._profile, r, start, end)  # ShiftProfile.r_array's numbers, compiled
+            _generate_rows(r, vmax, amax, N, Tr, g, buf, self._rows, start, end)
+            self._filled = end
+            if end == len(self._rows):
+                self._generator = None  # every row made
+        return self._rows
 
     def index(self, t: float) -> int:
         """Latest k with t_k <= t (1e-6 Tr slack for float time stamps), clipped to the samples."""
         k = int(math.floor(t / self.Tr + 1e-6))
-        return min(max(k, 0), self.t.size - 1)
+        return min(max(k, 0), self.n - 1)
 
     def sample(self, t: float) -> tuple[float, float, float, float]:
         """(x*, v*, a*, j*) at the latest generator instant <= t (exact at multiples of Tr)."""
-        row = self.xvaj[self.index(t)]
+        k = self.index(t)
+        row = self.rows_through(k)[k]
         return float(row[0]), float(row[1]), float(row[2]), float(row[3])
 
     def evaluate(self, t: float) -> tuple[float, float, float, float]:
         """Continuous-time reference: exact polynomial between instants (j* constant per step)."""
         k = self.index(t)
-        x, v, a, j = self.xvaj[k]
-        dt = t - self.t[k]
-        if k == self.t.size - 1:  # beyond the end: hold, at rest if the generator has settled
+        x, v, a, j = self.rows_through(k)[k]
+        dt = t - k * self.Tr
+        if k == self.n - 1:  # beyond the end: hold, at rest if the generator has settled
             dt = 0.0
         return (float(x + v * dt + a * dt * dt / 2 + j * dt**3 / 6), float(v + a * dt + j * dt * dt / 2),
                 float(a + j * dt), float(j))

@@ -107,3 +107,41 @@ def test_the_shift_time_as_decoded_from_the_wire_steps_where_the_plain_time_does
     assert np.allclose(raw_a, raw_b, rtol=1e-12, atol=1e-15)
     assert [s for s, _ in log_a] == [s for s, _ in log_b] and EcuState.CLOSING in [s for s, _ in log_a]
     assert max(abs(x_a - x_b) for (_, x_a), (_, x_b) in zip(log_a, log_b)) < 2e-6
+
+
+def _currents(ecu, requests, t_end, Ts=1e-3):
+    """The ECU's output over [0, t_end] with the measured position following its reference (lagging
+    by 0.2 mm): every request served, and the law reading its reference ahead as it moves."""
+    out, x = [], 0.0
+    for k in range(int(round(t_end / Ts)) + 1):
+        t = k * Ts
+        for t_request, command, T in requests:
+            if abs(t - t_request) < Ts / 2:
+                ecu.request(command, T, k)
+        out.append(ecu.sample(t, x, 0.406e6 + 2e8 * x, 5e6))
+        x = max(0.0, ecu.reference_at(t) - 2e-4)
+    return out
+
+
+@pytest.mark.parametrize("controller, params", [("paper", None), ("enhanced", None),
+                                                ("enhanced", {"preview": 0.08})])  # past a chunk of rows
+def test_an_ecu_serving_requests_makes_its_reference_as_it_reads_it_with_the_same_currents(
+        monkeypatch, controller, params):
+    from soft_ecu import ecu_logic
+    from soft_ecu.reference import LAZY_CHUNK_ROWS
+
+    requests = [(0.01, ShiftCommand.FULL_SHIFT, 1.3), (2.0, ShiftCommand.OPEN, 0.5), (2.8, ShiftCommand.CLOSE, 0.5)]
+    lazy = ClutchEcu(DESIGN, 1e-3, controller=controller, controller_params=params)
+    lazy.request(ShiftCommand.FULL_SHIFT, 1.3, 1)
+    lazy.sample(0.0, **REST)
+    made = lazy.shift.reference._filled
+    assert made <= LAZY_CHUNK_ROWS + lazy._rows_ahead + 1 < lazy.shift.reference.n / 10  # not the whole shift
+    eager_trajectory = ecu_logic.shift_trajectory
+    expected = None
+    for lazy_rows in (True, False):
+        if not lazy_rows:
+            monkeypatch.setattr(ecu_logic, "shift_trajectory", lambda *a, lazy=False, **k: eager_trajectory(*a, **k))
+        got = _currents(ClutchEcu(DESIGN, 1e-3, controller=controller, controller_params=params), requests, 3.5)
+        assert not np.isnan(got).any()
+        expected = got if expected is None else expected
+    assert got == expected  # the eager run's currents, bit for bit

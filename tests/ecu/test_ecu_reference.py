@@ -239,3 +239,32 @@ def test_a_boundary_within_the_slack_counts_as_reached_and_one_beyond_it_does_no
     assert p.r(0.45 - 0.5 * BOUNDARY_SLACK_S) == 4.5e-3
     assert p.r(0.45 - 2 * BOUNDARY_SLACK_S) == 8e-3
     assert p.r(-0.5 * BOUNDARY_SLACK_S) == 8e-3 and p.r(-2 * BOUNDARY_SLACK_S) == 0.0
+
+
+@pytest.mark.parametrize("kind, T", [("full", 0.25), ("full", 1.3), ("open", 0.7), ("close", 0.4)])
+def test_a_lazy_reference_makes_the_same_rows_as_read_and_none_beyond(kind, T):
+    from soft_ecu.reference import LAZY_CHUNK_ROWS, ReferenceTrajectory
+
+    profile = ShiftProfile(T, kind, t0=0.0, x_start=3e-3 if kind == "close" else 0.0)
+    eager = shift_reference(profile, TR)
+    lazy = ReferenceTrajectory.lazy(profile, float(eager.r[0]), TR)
+    assert lazy._filled == 0 and lazy.t_last == eager.t[-1] and lazy.n == eager.t.size
+    lazy.rows_through(10)
+    assert lazy._filled == min(LAZY_CHUNK_ROWS, lazy.n)  # a chunk made, not the shift
+    assert np.array_equal(lazy.t, eager.t)
+    rng = np.random.default_rng(7)
+    for k in sorted(rng.integers(0, len(eager.t), 12)):  # read here and there, forward, as the ECU does
+        assert lazy.sample(k * TR) == eager.sample(k * TR)
+    assert np.array_equal(lazy.xvaj, eager.xvaj) and np.array_equal(lazy.r, eager.r)  # bit for bit, whatever the chunks
+
+
+def test_the_compiled_raw_samples_are_the_profiles_numbers():
+    from soft_ecu.reference import ReferenceTrajectory
+
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        kind = ("full", "open", "close")[rng.integers(3)]
+        profile = ShiftProfile(float(rng.uniform(0.05, 3.0)), kind, t0=float(rng.uniform(0, 0.1)),
+                               x_start=float(rng.uniform(0, 9e-3)), tail=float(rng.uniform(0, 0.5)))
+        lazy = ReferenceTrajectory.lazy(profile, 0.0, TR)
+        assert np.array_equal(lazy.r, profile.r_array(lazy.t)), profile
