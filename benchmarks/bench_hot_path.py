@@ -11,7 +11,9 @@ printed beside its floor, followed by where the time goes (cProfile's top entrie
   when due). An ECU sample: receive and check the SENSOR_FRAME, the control law, encode, protect
   and send VALVE_COMMAND (and ECU_STATUS when due). The loop runs with the garbage collector
   frozen and disabled, as the realtime driver runs its nodes (``no_gc_pauses``). Floors: plant median <= 25 us and p99 <=
-  60 us at both periods; ECU median <= 25 us.
+  60 us at both periods; ECU median <= 25 us. Beside them, the machine's own spread: one fixed
+  piece of Python timed the same way (its p99 over its median is what the machine adds to any
+  cycle's tail).
 * **Lockstep demo** (``clutch-bench run demo --no-dashboard``, warm): the tick loop's speed in
   real-time multiples (floor 20x), judged on its CPU time (the loop never waits, so on a quiet
   machine its wall time is its CPU time; on a loaded one wall time adds the other processes'),
@@ -143,12 +145,38 @@ def clock_cost_ns(samples: int = 20001) -> float:
     return statistics.median(b - a for a, b in zip(readings, readings[1:]))
 
 
+def fixed_work_spread(cost_ns: float, samples: int = 3000) -> tuple[float, float]:
+    """The machine's own spread: (median, p99) in us of one fixed piece of Python (about a plant
+    cycle's median), timed as the cycles are. A p99 far above its median is the machine's (a VM's
+    exits, interrupts), not the code's: the same code, every time."""
+    clock = time.thread_time_ns
+
+    def work():
+        s = 0
+        for i in range(400):
+            s += i * i
+        return s
+
+    for _ in range(500):
+        work()
+    values = []
+    with no_gc_pauses():
+        for _ in range(samples):
+            t0 = clock()
+            work()
+            values.append(clock() - t0 - cost_ns)
+    return _pct(values, 0.5), _pct(values, 0.99)
+
+
 def node_cycles() -> bool:
     ok = True
     cost = clock_cost_ns()
     print(f"Node cycles, CPU per cycle (thread time), demo closed loop on the embedded bus, {SIMULATED_S:g} s "
           f"simulated per period (load average {_load()})")
     print(f"  (the CPU clock's own cost, {cost / 1e3:.2f} us a reading, is taken off every figure)")
+    med, p99 = fixed_work_spread(cost)
+    print(f"  (the machine's own spread, a fixed piece of Python timed the same way: median {med:.1f} us, "
+          f"p99 {p99:.1f} us = {p99 / med:.2f}x its median)")
     print(f"  {'period':>7}  {'node':<6} {'median':>8} {'p99':>8} {'max':>8}   floor")
     for period in (1e-3, 2e-4):
         _warm(period)
