@@ -115,6 +115,8 @@ class ClutchEcu:
         self.controller = ClutchController(design, Ts, gains, computation_delay, law=controller, law_params=params)
         #: the reference rows the law reads past the sample's own (a preview law's look-ahead)
         self._rows_ahead = self.controller.lookahead_rows
+        # the reference's compiled kernels loaded now (numba's cache: ms), not in the first request's sample
+        ReferenceTrajectory.lazy(ShiftProfile(T=0.1, kind="open", t0=0.0), 0.0).rows_through(0)
         self.Ts = Ts
         self.x_open = x_open
         self.state = EcuState.INIT
