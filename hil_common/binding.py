@@ -202,6 +202,17 @@ class FrameEncoder(_Binding):
         :meth:`source_kernel`, was made for)."""
         return self._encode_kernel(kernel, values, None)
 
+    def prepare(self, own: tuple[str, ...]) -> None:
+        """Build now the encoder that :meth:`encode_clipped` uses with the sender's own signals ``own``
+        (compiled, else generated), instead of at the first frame: building costs ~0.5 ms, a whole
+        sample's budget at the ECU's 0.2 ms."""
+        if self._encode_into is None:
+            return  # the cantools path: nothing to build
+        if own not in self._kernels:
+            self._kernel(own)
+        if not self._kernels[own]:
+            self._with_own(dict.fromkeys(own, 0))
+
     def _kernel(self, own: tuple[str, ...]) -> "_EncodeKernel | bool":
         """The compiled encoder of this message with the sender's own signals ``own`` (False: it needs
         the generated Python path)."""

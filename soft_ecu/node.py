@@ -127,6 +127,8 @@ class EcuNode(NodeABC):
         #: status messages with the project's own count signals (ECU_STATUS): the node fills them
         self._counted = [name for name in self.status_messages if set(_OWN_COUNTS) <= set(self.tx[name].encoder.spec.constants)]
         self._counted_set = frozenset(self._counted)
+        for name in self._counted:  # their encoders with the counts, built now rather than in the first sample
+            self.tx[name].encoder.prepare(tuple(_OWN_COUNTS))
         self._command_set, self._status_set = frozenset(self.command_messages), frozenset(self.status_messages)
         self._sensor_set = frozenset(self.sensor_messages)
         self._fresh_entries = [self.rx[name] for name in self.sensor_messages]

@@ -1,5 +1,5 @@
-"""A node is ready when it is built: nothing is compiled (or loaded from numba's cache) after that,
-so a node process's first lockstep tick after READY does not wait for a compiler."""
+"""A node is ready when it is built: nothing is compiled (or loaded from numba's cache), and no frame
+encoder built, after that, so a node process's first tick after READY does not wait for a compiler."""
 
 import subprocess
 import sys
@@ -30,7 +30,11 @@ scenario = from_dict({"name": "warm", "lead_in": 0.01, "shift": [{"command": "fu
 settings = embedded_settings()
 plant = build_plant_node(open_bus(settings), scenario, scenario.lockstep_tick_s)
 ecu = build_ecu_node(open_bus(settings), scenario)
-ready = compiled()  # the moment a node process prints READY
+def encoders():  # the frame encoders each node has built (compiled kernels, generated code) by own signals
+    return {f"{n.NAME}.{name}": (sorted(e.encoder._kernels), sorted(e.encoder._own_encoders))
+            for n in (plant, ecu) for name, e in n.tx.items() if e.encoder is not None}
+
+ready, ready_encoders = compiled(), encoders()  # the moment a node process prints READY
 from bench.bench_node import BenchNode
 from bench.metrics import expected_periods
 bench = BenchNode(open_bus(settings), scenario, periods=expected_periods(scenario, plant.codec))
@@ -41,8 +45,9 @@ for tick in range(int(scenario.duration / scenario.lockstep_tick_s)):
 after = compiled()
 assert ready, "no compiled function found: the test looks in the wrong place"
 new = {k: (ready.get(k, 0), v) for k, v in after.items() if v != ready.get(k, 0)}
-print("NEW", new)
-sys.exit(1 if new else 0)
+built = {k: (ready_encoders[k], v) for k, v in encoders().items() if v != ready_encoders[k]}
+print("NEW", new, "ENCODERS BUILT AFTER READY", built)
+sys.exit(1 if new or built else 0)
 """
 
 
