@@ -19,6 +19,7 @@ if __name__ == "__main__":
     plant = Plant(PlantConfig.from_preset("short-rigid"))
     plant.advance(plant.i_rest, plant.config.h)
     shift_trajectory(ShiftCommand.FULL_SHIFT, 0.5, 0.0)
+    shift_trajectory(ShiftCommand.FULL_SHIFT, 0.5, 0.0, lazy=True).rows_through(0)  # the ECU's: made as read
     ClutchController(DesignModel(), 1e-3)  # compiles the control kernel at construction
     EnhancedController(DesignModel(), 1e-3).step(0.0, 0.4e6, 5e6, 0.0)
     Diagnostics(DesignModel(), 1e-3).sample(0.0, 0.4e6, 5e6, 0.0, 0.0, 0.4e6, True)  # the ECU's per-sample checks
