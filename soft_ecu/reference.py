@@ -227,7 +227,9 @@ _KIND_CODE = {"open": 0, "full": 1, "close": 2}  #: ShiftProfile.kind as _raw_sa
 
 @njit(cache=True, inline="always")
 def _closing_at(s, since, T, x_kp, x_e):  # pragma: no cover - compiled
-    """_closing_array at one instant: the same conditions in the same order, the same expressions."""
+    """The closing half of 8.1 at s = (time since the closing started)/T, which ends at CLOSE_FRACTION
+    (the kiss point until 0.25, the modulated ramp until 0.45, the final closing); the segments are
+    chosen on ``since`` [s], with BOUNDARY_SLACK_S."""
     edge = BOUNDARY_SLACK_S
     if since < 0.25 * T - edge:
         return x_kp
@@ -238,20 +240,33 @@ def _closing_at(s, since, T, x_kp, x_e):  # pragma: no cover - compiled
     return 0.0
 
 
+@njit(cache=True, inline="always")
+def _raw_at(kind, T, t0, x_open, x_kp, x_e, x_start, t):  # pragma: no cover - compiled
+    """The raw set-point of 8.1 at time ``t`` (each segment from BOUNDARY_SLACK_S before its boundary)."""
+    elapsed = t - t0
+    tau = elapsed / T
+    if kind == 0:
+        moving = x_open
+    elif kind == 1:
+        closing = _closing_at(tau - OPEN_FRACTION, elapsed - OPEN_FRACTION * T, T, x_kp, x_e)
+        moving = x_open if elapsed < OPEN_FRACTION * T - BOUNDARY_SLACK_S else closing
+    else:
+        moving = _closing_at(tau, elapsed, T, min(x_kp, x_start), min(x_e, x_start))
+    return x_start if elapsed < -BOUNDARY_SLACK_S else moving
+
+
 @njit(cache=True)
 def _raw_samples(kind, T, t0, x_open, x_kp, x_e, x_start, Tr, r, k0, k1):  # pragma: no cover - compiled
-    """r[k] = ShiftProfile.r_array(k * Tr) for k in k0 .. k1-1, element for element (t_k as np.arange(n) * Tr)."""
+    """r[k] = the raw set-point at t_k = k * Tr (np.arange(n) * Tr's numbers) for k in k0 .. k1-1."""
     for k in range(k0, k1):
-        elapsed = k * Tr - t0
-        tau = elapsed / T
-        if kind == 0:
-            moving = x_open
-        elif kind == 1:
-            closing = _closing_at(tau - OPEN_FRACTION, elapsed - OPEN_FRACTION * T, T, x_kp, x_e)
-            moving = x_open if elapsed < OPEN_FRACTION * T - BOUNDARY_SLACK_S else closing
-        else:
-            moving = _closing_at(tau, elapsed, T, min(x_kp, x_start), min(x_e, x_start))
-        r[k] = x_start if elapsed < -BOUNDARY_SLACK_S else moving
+        r[k] = _raw_at(kind, T, t0, x_open, x_kp, x_e, x_start, k * Tr)
+
+
+@njit(cache=True)
+def _raw_of_times(kind, T, t0, x_open, x_kp, x_e, x_start, t, r):  # pragma: no cover - compiled
+    """r[i] = the raw set-point at t[i]."""
+    for i in range(t.size):
+        r[i] = _raw_at(kind, T, t0, x_open, x_kp, x_e, x_start, t[i])
 
 
 def _generator_state(x0: float, N: int) -> tuple[np.ndarray, np.ndarray]:
@@ -342,29 +357,16 @@ class ShiftProfile:
         return t, self.r_array(t)
 
     def r_array(self, t: np.ndarray) -> np.ndarray:
-        """``r`` over an array of times (each segment from BOUNDARY_SLACK_S before its boundary)."""
-        t = np.asarray(t, dtype=float)
-        elapsed = t - self.t0
-        tau = elapsed / self.T
-        T = self.T
-        if self.kind == "open":
-            moving = np.full_like(tau, self.x_open)
-        elif self.kind == "full":
-            closing = _closing_array(tau - OPEN_FRACTION, elapsed - OPEN_FRACTION * T, T, self.x_kp, self.x_e)
-            moving = np.where(elapsed < OPEN_FRACTION * T - BOUNDARY_SLACK_S, self.x_open, closing)
-        else:
-            moving = _closing_array(tau, elapsed, T, min(self.x_kp, self.x_start), min(self.x_e, self.x_start))
-        return np.where(elapsed < -BOUNDARY_SLACK_S, self.x_start, moving)
+        """``r`` over an array of times (compiled: the same function the ECU's lazy reference runs)."""
+        t = np.ascontiguousarray(t, dtype=np.float64)
+        r = np.empty(t.shape)
+        _raw_of_times(*self.constants()[:-1], t.reshape(-1), r.reshape(-1))
+        return r
 
-
-def _closing_array(s: np.ndarray, since: np.ndarray, T: float, x_kp: float, x_e: float) -> np.ndarray:
-    """The closing half of 8.1 at s = (time since the closing started)/T, which ends at CLOSE_FRACTION
-    (the kiss point until 0.25, the modulated ramp until 0.45, the final closing); the segments are
-    chosen on ``since`` [s], with BOUNDARY_SLACK_S."""
-    edge = BOUNDARY_SLACK_S
-    return np.select([since < 0.25 * T - edge, since < 0.45 * T - edge, since < CLOSE_FRACTION * T - edge],
-                     [np.full_like(s, x_kp), x_kp - (x_kp - x_e) * (s - 0.25) / 0.20,
-                      x_e * (CLOSE_FRACTION - s) / 0.10], 0.0)
+    def constants(self, Tr: float = TR_DEFAULT) -> tuple:
+        """(kind code, T, t0, x_open, x_kp, x_e, x_start, Tr): the profile as the compiled set-point takes it."""
+        return (_KIND_CODE[self.kind], float(self.T), float(self.t0), float(self.x_open), float(self.x_kp),
+                float(self.x_e), float(self.x_start), float(Tr))
 
 
 class ReferenceTrajectory:
@@ -396,11 +398,10 @@ class ReferenceTrajectory:
         trajectory = cls.__new__(cls)
         trajectory.Tr, trajectory._t, trajectory._r = Tr, None, np.empty(n)
         trajectory.n, trajectory.t_last = n, float((n - 1) * Tr)  # = np.arange(n)[-1] * Tr
-        trajectory._rows, trajectory._generator = np.empty((n, 4)), None
+        trajectory._rows = np.empty((n, 4))
         g, buf = _generator_state(float(x0), N)
         trajectory._filled = 0
-        trajectory._profile = (_KIND_CODE[profile.kind], float(profile.T), float(profile.t0), float(profile.x_open),
-                               float(profile.x_kp), float(profile.x_e), float(profile.x_start), float(Tr))
+        trajectory._profile = profile.constants(Tr)
         trajectory._generator = (_check_positive("vmax", vmax), _check_positive("amax", amax), N, float(Tr), g, buf)
         return trajectory
 
@@ -428,7 +429,7 @@ class ReferenceTrajectory:
             vmax, amax, N, Tr, g, buf = self._generator
             start, end = self._filled, min(len(self._rows), max(k + 1, self._filled + LAZY_CHUNK_ROWS))
             r = self._r
-            _raw_samples(*self._profile, r, start, end)  # ShiftProfile.r_array's numbers, compiled
+            _raw_samples(*self._profile, r, start, end)
             _generate_rows(r, vmax, amax, N, Tr, g, buf, self._rows, start, end)
             self._filled = end
             if end == len(self._rows):
