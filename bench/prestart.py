@@ -44,6 +44,8 @@ def for_command_line(argv: list[str]) -> None:
 
 
 def _realtime(argv: list[str]) -> bool:
+    """A hint only, before argparse has run: a realtime run that this misses (an abbreviated option, a
+    scenario whose file says ``clock = "realtime"``) ends the plot worker before its loop starts."""
     return "--clock=realtime" in argv or any(a == "--clock" and b == "realtime" for a, b in zip(argv, argv[1:]))
 
 
