@@ -41,19 +41,21 @@ REFERENCES = ("position_ref", "pressure_ref", "ecu_state", "fault_code")
 TRUTHS = ("true_position", "true_chamber_pressure")
 REQUESTS = ("shift_command", "shift_time", "request_id")
 FOLLOWED = frozenset(REFERENCES + TRUTHS + REQUESTS + SHIFT_CURVES)
+_UNSET = object()
 
 
 class MessageStats:
     """Counts, rate, cycle statistics and timeouts of one periodic message, frame by frame."""
 
     __slots__ = ("period", "limit", "n", "first", "last", "timeouts", "mean", "m2", "dt_min", "dt_max", "e2e",
-                 "profile")
+                 "profile", "_e2e_rows")
 
     def __init__(self, period: float, limit: float, e2e=None, profile: str | None = None):
         self.period, self.limit, self.e2e, self.profile = period, limit, e2e, profile
         self.n, self.first, self.last, self.timeouts = 0, 0.0, 0.0, 0
         self.mean = self.m2 = 0.0
         self.dt_min, self.dt_max = math.inf, -math.inf
+        self._e2e_rows = _UNSET  #: the compiled E2E check's layout (hil_common.frame_kernel.e2e_layout), once needed
 
     def add(self, t: float, payload: bytes) -> None:
         """One frame at ``t``."""
@@ -75,32 +77,30 @@ class MessageStats:
         if self.e2e is not None:
             self.e2e.check(payload)
 
-    def add_many(self, ts: list[float], payloads: list[bytes]) -> None:
-        """Frames at ``ts`` in turn: :meth:`add` on each, in one loop."""
-        n, first, last, timeouts, mean, m2 = self.n, self.first, self.last, self.timeouts, self.mean, self.m2
-        dt_min, dt_max, limit = self.dt_min, self.dt_max, self.limit + 1e-9
-        for t in ts:
-            if n:
-                dt = t - last
-                if dt > limit:
-                    timeouts += 1
-                delta = dt - mean
-                mean += delta / n
-                m2 += delta * (dt - mean)
-                if dt < dt_min:
-                    dt_min = dt
-                if dt > dt_max:
-                    dt_max = dt
-            else:
-                first = t
-            last = t
-            n += 1
-        self.n, self.first, self.last, self.timeouts, self.mean, self.m2 = n, first, last, timeouts, mean, m2
-        self.dt_min, self.dt_max = dt_min, dt_max
-        if self.e2e is not None:
-            check = self.e2e.check
-            for payload in payloads:
-                check(payload)
+    def add_rows(self, chunk, rows: np.ndarray) -> None:
+        """The frames ``rows`` of a :class:`bench.recorder.FrameChunk` (all of this message, of its
+        length), in turn: :meth:`add` on each, in compiled loops (:mod:`bench.metric_kernels`)."""
+        from bench.metric_kernels import cycle_stats_many
+
+        acc = np.array([self.n, self.first, self.last, self.timeouts, self.mean, self.m2, self.dt_min,
+                        self.dt_max], np.float64)
+        cycle_stats_many(chunk.t[rows], acc, self.limit + 1e-9)
+        n, self.first, self.last, timeouts, self.mean, self.m2, self.dt_min, self.dt_max = acc.tolist()
+        self.n, self.timeouts = int(n), int(timeouts)
+        if self.e2e is None:
+            return
+        if self._e2e_rows is _UNSET:
+            from hil_common.frame_kernel import e2e_layout
+
+            self._e2e_rows = e2e_layout(self.e2e)
+        if self._e2e_rows is not None:
+            from hil_common.frame_kernel import count_e2e
+
+            count_e2e(self.e2e, self._e2e_rows, chunk.payloads(8)[rows])
+        else:  # a profile the kernels do not check: the library's, frame by frame
+            check, data = self.e2e.check, chunk.data
+            for r in rows.tolist():
+                check(data[r])
 
     def result(self, t_start: float, t_end: float) -> dict:
         """The message's entry of metrics.json over the record [t_start, t_end]."""
@@ -176,6 +176,9 @@ class RunAccumulator:
         #: message -> its quantities decoded column-wise from a chunk's payloads (None: the decoder's values())
         self._columns = {name: _ColumnDecoder.of(d, self.mapping.catalogue.message(name))
                          for name, d in self._decoders.items()}
+        from bench.metric_kernels import warm_up  # the chunks' compiled loops (and numba), here, not at a run's first chunk
+
+        warm_up()
         self.plot_data = PlotData() if plots else None
         if self.plot_data is not None:
             self.plot_data.seen = self.seen
@@ -228,7 +231,7 @@ class RunAccumulator:
         for name, rows in self._messages(chunk):
             stats = self.stats.get(name)
             if stats is not None:
-                stats.add_many(t[rows].tolist(), [chunk.data[r] for r in rows.tolist()])
+                stats.add_rows(chunk, rows)
             if self._readers_by_name[name] is not None:
                 if payloads is None and self._columns[name] is not None:
                     payloads = chunk.payloads(8)

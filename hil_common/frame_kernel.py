@@ -240,6 +240,53 @@ def check_frame(data, layout, state, out):
     return status | flags
 
 
+#: what :func:`check_e2e_many` counts, by index: :meth:`hil_common.e2e_profiles.E2EReceiver.record`'s counters
+(C_OK, C_REPEATED, C_CRC_ERRORS, C_JUMPS, C_LOST_FRAMES, C_WRONG_SEQUENCE) = range(6)
+
+
+@njit(cache=True, nogil=True)
+def check_e2e_many(payloads, layout, state, counts):
+    """Profile 1's check of each row of ``payloads`` in turn (the receiver's sequence in ``state``),
+    counted in ``counts`` as :meth:`hil_common.e2e_profiles.E2EReceiver.record` counts one status."""
+    for i in range(payloads.shape[0]):
+        status = _e2e_status(payloads[i], layout, state)
+        if status == ST_OK:
+            counts[C_OK] += 1
+        elif status == ST_REPEATED:
+            counts[C_REPEATED] += 1
+        elif status == ST_ERROR:
+            counts[C_CRC_ERRORS] += 1
+        else:
+            counts[C_JUMPS] += 1
+            counts[C_LOST_FRAMES] += state[R_LOST]
+            if status == ST_WRONGSEQUENCE:
+                counts[C_WRONG_SEQUENCE] += 1
+
+
+def e2e_layout(receiver) -> np.ndarray | None:
+    """The layout :func:`check_e2e_many` checks ``receiver``'s frames with (an
+    :class:`hil_common.e2e_profiles.E2EReceiver`), or None when the kernels do not check its
+    profile or its frames are longer than :data:`MAX_BYTES`."""
+    if receiver.settings.profile != 1 or receiver.frame_length > MAX_BYTES:
+        return None
+    return layout(header_row(receiver.frame_length, receiver.settings, 0), [])
+
+
+def count_e2e(receiver, e2e_rows: np.ndarray, payloads: np.ndarray) -> None:
+    """Check the frames ``payloads`` (rows of ``receiver.frame_length`` bytes or more) in turn with the
+    layout ``e2e_rows`` (:func:`e2e_layout`), and add the statuses to ``receiver``'s counters."""
+    counts = np.zeros(6, np.int64)
+    check_e2e_many(payloads, e2e_rows, receiver.state, counts)
+    c = receiver.counters
+    ok, repeated, crc, jumps, lost, wrong = counts.tolist()
+    c.ok += ok
+    c.repeated += repeated
+    c.crc_errors += crc
+    c.jumps += jumps
+    c.lost_frames += lost
+    c.wrong_sequence += wrong
+
+
 def _fits(f: FieldLayout) -> bool:
     """True when the kernels carry the field exactly: a finite range, and every raw value and every
     physical value it decodes to an integer a float64 holds exactly (what makes the float arithmetic
@@ -304,4 +351,5 @@ def warm_up() -> None:
     buf = np.zeros(2, np.uint8)
     encode_frame(np.zeros(1), lay, buf, np.zeros(2, np.int64))
     check_frame(buf.tobytes(), lay, np.array([-1, 0, 0], np.int64), np.zeros(1))
+    check_e2e_many(np.zeros((1, 8), np.uint8), lay, np.array([-1, 0, 0], np.int64), np.zeros(6, np.int64))
     _warm = True

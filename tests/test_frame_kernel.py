@@ -67,6 +67,46 @@ def test_profile_1_check_and_sequence_are_the_receivers(mode):
                                                                             python._rejected_since_ok)
 
 
+@pytest.mark.parametrize("mode", sorted(MODES))
+def test_a_batch_of_frames_is_counted_as_the_receiver_counts_it_frame_by_frame(mode):
+    """count_e2e (the run's figures over a chunk of the log) against E2EReceiver.check on each frame:
+    CRC errors, repeats, losses and jumps beyond a maximum delta, in batches of any size."""
+    from dataclasses import replace
+
+    from hil_common.frame_kernel import count_e2e, e2e_layout
+
+    rng = random.Random("batch" + mode)
+    seen = set()
+    for _ in range(30):
+        frame, s = _settings(rng, mode)
+        s = replace(s, max_delta_counter=rng.randrange(1, 15))
+        sender, python, compiled = E2ESender(s, frame), E2EReceiver(s, frame), E2EReceiver(s, frame)
+        frames = []
+        for _ in range(120):
+            buf = bytearray(rng.randrange(256) for _ in range(frame))
+            sender.counter = (sender.counter + rng.choice([0, 0, 1, 2, 5, 14])) % 15
+            sender.protect(buf)
+            if rng.random() < 0.2:
+                buf[rng.randrange(frame)] ^= 1 << rng.randrange(8)
+            frames.append(bytes(buf))
+        rows = e2e_layout(compiled)
+        at = 0
+        while at < len(frames):
+            size = rng.choice([1, 3, 17, 120])
+            batch = frames[at:at + size]
+            for data in batch:
+                python.check(data)
+            payloads = np.frombuffer(b"".join(d.ljust(8, b"\0") for d in batch), np.uint8).reshape(len(batch), 8)
+            count_e2e(compiled, rows, payloads)
+            assert compiled.counters == python.counters
+            assert (compiled.last_counter, compiled._rejected_since_ok) == (python.last_counter,
+                                                                            python._rejected_since_ok)
+            at += size
+        c = python.counters
+        seen |= {k for k in ("crc_errors", "repeated", "lost_frames", "wrong_sequence") if getattr(c, k)}
+    assert seen == {"crc_errors", "repeated", "lost_frames", "wrong_sequence"}
+
+
 def _value(rng, binding, limits):
     q = binding.quantity
     if q.kind == "enum":

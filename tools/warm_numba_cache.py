@@ -6,6 +6,7 @@ ten times slower Python). The tier runs this on the host with ``NUMBA_CPU_NAME=g
 sets the same in the guest: both then share one portable cache entry.
 """
 
+from bench.metric_kernels import warm_up as warm_metric_kernels
 from hil_common.frame_kernel import warm_up as warm_frame_kernels
 from plant_emulator.config import PlantConfig
 from plant_emulator.plant import Plant
@@ -24,4 +25,5 @@ if __name__ == "__main__":
     EnhancedController(DesignModel(), 1e-3).step(0.0, 0.4e6, 5e6, 0.0)
     Diagnostics(DesignModel(), 1e-3).sample(0.0, 0.4e6, 5e6, 0.0, 0.0, 0.4e6, True)  # the ECU's per-sample checks
     warm_frame_kernels()  # every node's frame packing and checking (hil_common.frame_kernel)
+    warm_metric_kernels()  # the run's figures over a chunk of frames (bench.metric_kernels)
     print("numba caches warm")

@@ -157,3 +157,41 @@ def test_the_expected_trajectories_are_computed_when_the_accumulator_is_made():
     RunAccumulator(scenario, timeout_factor=3.0)
     cached = shift_window._expected.cache_info().currsize
     assert cached == len({(s.command, s.T) for s in scenario.shifts}) > 0
+
+
+@pytest.mark.parametrize("size", [1, 5, 4096])
+def test_chunks_count_every_e2e_status_as_frame_by_frame_feeding_does(size):
+    """CRC errors, repeated and lost frames: the compiled chunk check (hil_common.frame_kernel.check_e2e_many)
+    counts what the receiver's own check counts (a jump beyond the maximum delta cannot happen with
+    these catalogues' 14 of 15: tests/test_frame_kernel.py counts those)."""
+    from bench.metrics import accumulator, results
+    from bench.recorder import FrameChunk, Frame
+
+    protected = {syn.CODEC["SENSOR_FRAME"].frame_id, syn.CODEC["VALVE_COMMAND"].frame_id}
+    frames, k = [], 0
+    for f in syn.frames():
+        if f.arbitration_id not in protected:
+            frames.append(f)
+            continue
+        k += 1
+        if k % 97 == 0:  # lost
+            continue
+        data = bytearray(f.data)
+        if k % 89 == 0:
+            data[0] ^= 0x04  # the CRC byte
+        frames.append(Frame(f.t, f.arbitration_id, bytes(data), f.is_rx))
+        if k % 101 == 0:  # repeated
+            frames.append(Frame(f.t + 1e-4, f.arbitration_id, bytes(data), f.is_rx))
+    frames.sort(key=lambda f: f.t)
+    scenario = syn.scenario()
+    one, chunked = accumulator(scenario), accumulator(scenario)
+    for f in frames:
+        one.add(f)
+    for i in range(0, len(frames), size):
+        chunked.add_chunk(FrameChunk.from_frames(frames[i:i + size]))
+    expected = results(one, bus_load={})["messages"]
+    e2e = {name: m["e2e"] for name, m in expected.items() if "e2e" in m}
+    assert set(e2e) == {"SENSOR_FRAME", "VALVE_COMMAND"}
+    for counts in e2e.values():
+        assert counts["crc_errors"] > 1 and counts["repeated"] > 0 and counts["lost_frames"] > 1
+    assert results(chunked, bus_load={})["messages"] == expected
