@@ -77,9 +77,14 @@ class MessageStats:
         if self.e2e is not None:
             self.e2e.check(payload)
 
-    def add_rows(self, chunk, rows: np.ndarray) -> None:
+    def add_rows(self, chunk, rows: np.ndarray, compiled: bool) -> None:
         """The frames ``rows`` of a :class:`bench.recorder.FrameChunk` (all of this message, of its
-        length), in turn: :meth:`add` on each, in compiled loops (:mod:`bench.metric_kernels`)."""
+        length), in turn: :meth:`add` on each, or the same in compiled loops (:mod:`bench.metric_kernels`)."""
+        if not compiled:
+            add, data = self.add, chunk.data
+            for t, r in zip(chunk.t[rows].tolist(), rows.tolist()):
+                add(t, data[r])
+            return
         from bench.metric_kernels import cycle_stats_many
 
         acc = np.array([self.n, self.first, self.last, self.timeouts, self.mean, self.m2, self.dt_min,
@@ -131,10 +136,16 @@ class RunAccumulator:
         scenario: what was run; its mapping decodes the frames, its periods and shifts judge them.
         timeout_factor: a silence longer than this many periods is a timeout.
         plots: keep the plots' data (:attr:`plot_data`); False for figures alone.
+        compiled: take a chunk's per-frame recurrences (cycle figures, E2E) in compiled loops, the
+            same numbers: for a process whose nodes run numba's kernels anyway (a lockstep run); in
+            one that runs none (``clutch-bench report``) numba's first call would cost more (0.4-0.5 s)
+            than the loops save (0.6 us a frame).
     """
 
-    def __init__(self, scenario, *, timeout_factor: float, plots: bool = True, codec: Codec | None = None):
+    def __init__(self, scenario, *, timeout_factor: float, plots: bool = True, codec: Codec | None = None,
+                 compiled: bool = False):
         self.scenario = scenario
+        self.compiled = compiled
         self.mapping: Mapping = scenario.mapping
         codec = codec or Codec()
         own = self.mapping.catalogue.own - set(self.mapping.messages)
@@ -176,9 +187,10 @@ class RunAccumulator:
         #: message -> its quantities decoded column-wise from a chunk's payloads (None: the decoder's values())
         self._columns = {name: _ColumnDecoder.of(d, self.mapping.catalogue.message(name))
                          for name, d in self._decoders.items()}
-        from bench.metric_kernels import warm_up  # the chunks' compiled loops (and numba), here, not at a run's first chunk
+        if compiled:  # the chunks' compiled loops loaded here, not at a run's first chunk, inside its tick loop
+            from bench.metric_kernels import warm_up
 
-        warm_up()
+            warm_up()
         self.plot_data = PlotData() if plots else None
         if self.plot_data is not None:
             self.plot_data.seen = self.seen
@@ -231,7 +243,7 @@ class RunAccumulator:
         for name, rows in self._messages(chunk):
             stats = self.stats.get(name)
             if stats is not None:
-                stats.add_rows(chunk, rows)
+                stats.add_rows(chunk, rows, self.compiled)
             if self._readers_by_name[name] is not None:
                 if payloads is None and self._columns[name] is not None:
                     payloads = chunk.payloads(8)

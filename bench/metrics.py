@@ -235,9 +235,10 @@ def status_label(quantity: str, value: float, available: bool) -> str | None:
 _NAMES: dict[str, dict[int, str]] = {}
 
 
-def accumulator(scenario: Scenario, *, plots: bool = True) -> RunAccumulator:
-    """A fresh accumulator of the run's figures (feed it every frame, then :func:`results`)."""
-    return RunAccumulator(scenario, timeout_factor=TIMEOUT_FACTOR, plots=plots)
+def accumulator(scenario: Scenario, *, plots: bool = True, compiled: bool = False) -> RunAccumulator:
+    """A fresh accumulator of the run's figures (feed it every frame, then :func:`results`; ``compiled``:
+    see :class:`~bench.metric_stream.RunAccumulator`)."""
+    return RunAccumulator(scenario, timeout_factor=TIMEOUT_FACTOR, plots=plots, compiled=compiled)
 
 
 def results(acc: RunAccumulator, *, t_end: float | None = None, bus_load: dict | None = None,

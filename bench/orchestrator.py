@@ -217,7 +217,8 @@ class Orchestrator:
                 self.plotter = PlotWorker.start()
             else:  # a realtime run draws its plots itself: no worker warming up beside its deadlines
                 prestart.discard(prestart.PLOTS)
-            self.accumulator = accumulator(self.scenario)  # the figures, frame by frame as they are logged
+            # the figures, frame by frame as they are logged (in lockstep a chunk at a time, compiled)
+            self.accumulator = accumulator(self.scenario, compiled=self.clock == "lockstep")
             recorder = self.recorder = Recorder(self.run_dir, lockstep=self.clock == "lockstep",
                                                 log_epoch=self.options.log_epoch,
                                                 sinks=(self.accumulator, *self.options.frame_sinks),

@@ -125,7 +125,8 @@ def _everything(acc) -> str:
 
 @pytest.mark.parametrize("size", [1, 3, 64, 4096])
 @pytest.mark.parametrize("steps_back", [False, True])
-def test_chunks_give_the_figures_and_plots_frame_by_frame_feeding_gives(monkeypatch, size, steps_back):
+@pytest.mark.parametrize("compiled", [False, True])
+def test_chunks_give_the_figures_and_plots_frame_by_frame_feeding_gives(monkeypatch, size, steps_back, compiled):
     from bench.metrics import accumulator
     from bench.recorder import FrameChunk
 
@@ -137,7 +138,7 @@ def test_chunks_give_the_figures_and_plots_frame_by_frame_feeding_gives(monkeypa
     one = accumulator(scenario)
     for f in frames:
         one.add(f)
-    chunked = accumulator(scenario)
+    chunked = accumulator(scenario, compiled=compiled)
     for k in range(0, len(frames), size):
         chunked.add_chunk(FrameChunk.from_frames(frames[k:k + size]))
     expected, got = _everything(one), _everything(chunked)
@@ -160,7 +161,8 @@ def test_the_expected_trajectories_are_computed_when_the_accumulator_is_made():
 
 
 @pytest.mark.parametrize("size", [1, 5, 4096])
-def test_chunks_count_every_e2e_status_as_frame_by_frame_feeding_does(size):
+@pytest.mark.parametrize("compiled", [False, True])
+def test_chunks_count_every_e2e_status_as_frame_by_frame_feeding_does(size, compiled):
     """CRC errors, repeated and lost frames: the compiled chunk check (hil_common.frame_kernel.check_e2e_many)
     counts what the receiver's own check counts (a jump beyond the maximum delta cannot happen with
     these catalogues' 14 of 15: tests/test_frame_kernel.py counts those)."""
@@ -184,7 +186,7 @@ def test_chunks_count_every_e2e_status_as_frame_by_frame_feeding_does(size):
             frames.append(Frame(f.t + 1e-4, f.arbitration_id, bytes(data), f.is_rx))
     frames.sort(key=lambda f: f.t)
     scenario = syn.scenario()
-    one, chunked = accumulator(scenario), accumulator(scenario)
+    one, chunked = accumulator(scenario), accumulator(scenario, compiled=compiled)
     for f in frames:
         one.add(f)
     for i in range(0, len(frames), size):
