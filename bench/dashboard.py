@@ -129,16 +129,18 @@ def frame_bits(codec) -> dict[str, int]:
 
 
 def collect(orchestrator, running: RunningFigures | None = None, bits: dict | None = None,
-            bitrate: int | None = None) -> DashboardData | None:
-    """Copy what the dashboard shows from a running orchestrator (None before the bench exists)."""
+            bitrate: int | None = None, view=None) -> DashboardData | None:
+    """Copy what the dashboard shows from a running orchestrator (None before the bench exists);
+    ``view``: the bench's view copied already (and taken by ``running``), else copied here."""
     bench = orchestrator.bench
     if bench is None:
         return None
     from hil_common.contract import bitrate as dbc_bitrate
 
-    view = bench.snapshot()
-    if running is not None:
-        running.ingest(view.trace)
+    if view is None:
+        view = bench.snapshot()
+        if running is not None:
+            running.ingest(view.trace)
     realtime = orchestrator.realtime_live()
     desc = orchestrator.settings.describe()
     return DashboardData(
@@ -325,6 +327,12 @@ def render(data: DashboardData | None, width: int = 80) -> RenderableType:
 
 
 # -- run display -------------------------------------------------------------------------
+LATE_REFRESHES = 4  #: a realtime snapshot this many refresh periods late is made without waiting for slack
+#: a realtime snapshot's pieces, each in the loop's slack: the bench's view (and the so-far figures from
+#: it), the rest of the copy, its pickle for the renderer process, the hand-over
+PIECES = 4
+
+
 class LiveDashboard:
     """``rich.live.Live`` fed from ``update(orchestrator)``; the summary table at the end.
 
@@ -348,9 +356,13 @@ class LiveDashboard:
         self.renderer = renderer if renderer != "auto" else ("process" if _own_terminal(self.console) else "thread")
         self.process = None  #: the bench.dashboard_process.RenderProcess, while the run lasts
         self._bits: dict | None = None
+        self._bitrate: int | None = None
         self._last = -math.inf
         self._data: DashboardData | None = None
         self._live = None
+        #: a realtime run's snapshot under way: the next piece (see :meth:`update`), what the last ones copied
+        self._piece, self._view, self._pending, self._encoded = 0, None, None, None
+        self._asked: float | None = None  #: when :meth:`due` was first asked (a realtime run's first snapshot due)
 
     def __rich__(self) -> RenderableType:
         return render(self._data, self.console.width)
@@ -394,17 +406,64 @@ class LiveDashboard:
         return False
 
     def update(self, orchestrator) -> None:
-        """Copy a snapshot (every call: the so-far figures see every trace point) and hand it to the
-        renderer at most ``refresh_hz`` times a second."""
+        """Copy a snapshot and hand it to the renderer at most ``refresh_hz`` times a second.
+
+        In lockstep every call copies a whole snapshot (the so-far figures see every trace point).
+        In a realtime run a call does one piece of the next snapshot (:data:`PIECES`), when
+        :meth:`due`. The loop's housekeeping runs a task only in slack that fits it; a whole
+        snapshot (0.7-1.3 ms measured) fitted none, so it ran forced every 0.4 s, making the
+        nodes' next deadlines late.
+        """
         if orchestrator.bench is None:
             return
         if self._bits is None:
             self._bits = frame_bits(orchestrator.codec)
-        data = collect(orchestrator, self.running, self._bits)
-        now = time.monotonic()
-        if now - self._last < self.refresh_s:
+            from hil_common.contract import bitrate
+
+            self._bitrate = bitrate(orchestrator.codec.db)
+        if orchestrator.clock == "realtime":
+            if self.due():
+                self._next_piece(orchestrator)
             return
-        self._last, self._data = now, data
+        data = collect(orchestrator, self.running, self._bits, self._bitrate)
+        if time.monotonic() - self._last >= self.refresh_s:
+            self._show(data)
+
+    def due(self) -> bool:
+        """A piece of a realtime run's snapshot waits: one is under way, or the next one is due."""
+        now = time.monotonic()
+        if self._asked is None:
+            self._asked = now
+        return self._piece > 0 or now - self._last >= self.refresh_s
+
+    def late(self) -> bool:
+        """The last snapshot was handed over (or the first one was due) more than
+        :data:`LATE_REFRESHES` refresh periods ago: its pieces found no slack."""
+        since = self._last if self._last > -math.inf else self._asked
+        return since is not None and time.monotonic() - since > LATE_REFRESHES * self.refresh_s
+
+    def _next_piece(self, orchestrator) -> None:
+        piece = self._piece
+        self._piece = (piece + 1) % PIECES
+        if piece == 0:
+            self._view = orchestrator.bench.snapshot()
+            self.running.ingest(self._view.trace)
+        elif piece == 1:
+            self._pending = collect(orchestrator, self.running, self._bits, self._bitrate, view=self._view)
+            self._view = None
+        elif piece == 2 and self.process is not None:
+            self._encoded = self.process.encode("data", self._pending)
+        elif piece == PIECES - 1:
+            data, self._pending = self._pending, None
+            self._last, self._data = time.monotonic(), data
+            if self.process is not None:
+                encoded, self._encoded = self._encoded, None
+                self.process.send_encoded(encoded)
+            elif self._live is not None:
+                self._live.refresh()
+
+    def _show(self, data: DashboardData) -> None:
+        self._last, self._data = time.monotonic(), data
         if self.process is not None:
             self.process.send("data", data)
         elif self._live is not None:

@@ -101,7 +101,18 @@ class RenderProcess:
     def send(self, kind: str, payload) -> bool:
         """One message to the renderer; False when it was dropped (the renderer is behind or gone)."""
         start = time.monotonic_ns()
-        data = pickle.dumps((kind, payload), protocol=pickle.HIGHEST_PROTOCOL)
+        return self.send_encoded(self.encode(kind, payload), start)
+
+    @staticmethod
+    def encode(kind: str, payload) -> bytes:
+        """A message as :meth:`send_encoded` sends it (the two halves of :meth:`send`, for a caller that
+        spreads its work over the slack of a realtime loop)."""
+        return pickle.dumps((kind, payload), protocol=pickle.HIGHEST_PROTOCOL)
+
+    def send_encoded(self, data: bytes, start_ns: int | None = None) -> bool:
+        """Send a message made by :meth:`encode`; False when it was dropped (too large, the renderer
+        behind or gone). ``start_ns``: when the message's making began (its cost is counted from there)."""
+        start = time.monotonic_ns() if start_ns is None else start_ns
         ok = len(data) <= MAX_DATAGRAM
         if ok:
             try:

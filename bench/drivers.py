@@ -46,6 +46,9 @@ FLUSH_PERIOD_S = 0.05  #: at most this much wall time unflushed in lockstep
 #: realtime: the "flush log" task's period: a flush writes the ASC lines of the frames since the
 #: last (about 1.4 us a frame) in the loop's slack, which must hold it: 10 ms of frames is ~70 us
 FLUSH_PERIOD_REALTIME_S = 0.01
+#: realtime: the "progress" task's period; with a dashboard that copies a snapshot a piece at a time
+#: (RunOptions.progress_due), the period between its pieces
+PROGRESS_PERIOD_REALTIME_S, PROGRESS_PIECE_PERIOD_S = 0.1, 0.002
 #: the log copies (BLF, MF4) of a realtime run: a piece every 1 ms of slack while a chunk waits;
 #: forced when this many chunks (64 frames each) wait, so that memory stays bounded
 COPY_PERIOD_REALTIME_S, COPIES_PENDING_URGENT = 0.001, 8
@@ -340,7 +343,7 @@ class RealtimeDriver:
                  waiting=lambda: recorder.copies_pending() > 0,
                  urgent=lambda: recorder.copies_pending() >= COPIES_PENDING_URGENT),
             Task("watch nodes", 0.05, self._watch),
-            Task("progress", 0.1, run.progress),
+            self._progress_task(),
         ])
         offset = PHASE_OFFSET_FRACTION * min(periods.values())
         self.runner = runner = RealtimeRunner(nodes, periods=periods, schedule=host.schedule(bench),
@@ -361,6 +364,16 @@ class RealtimeDriver:
             raise hk.error
         if run.stop_event.is_set():
             raise RunInterrupted(f"stopped at t = {runner.now_ns() * 1e-9:.3f} s")
+
+    def _progress_task(self) -> Task:
+        """The dashboard's task: a piece of a snapshot whenever one waits (judged by the pieces' mean
+        cost: each piece fits the slack that the whole snapshot never fitted), or plain progress."""
+        run = self.run
+        due = run.options.progress_due
+        if due is None:
+            return Task("progress", PROGRESS_PERIOD_REALTIME_S, run.progress)
+        return Task("progress", PROGRESS_PIECE_PERIOD_S, run.progress, waiting=due, urgent=run.options.progress_late,
+                    by_mean=True)
 
     def _watch(self) -> None:
         self.run.host.check()

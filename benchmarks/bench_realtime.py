@@ -10,7 +10,9 @@ Both use the same bench-PC options: SCHED_FIFO and mlockall where permitted (as 
 
 Then the dashboard's cost: the same command through the CLI on an 80x24 pseudo-terminal, with the
 live dashboard and with ``--no-dashboard``, alternately: overruns, worst lateness, and the 1 ms
-messages' rates, per run.
+messages' rates, per run, and the cost of the loop's progress task: with the dashboard one piece
+of a snapshot a call (bench.dashboard.PIECES), its runs, and how many ran forced (without the
+slack for them).
 
 The machine is shared: the load while measuring is printed (load average, and the CPU time
 other processes used, from /proc/stat minus this benchmark's own).
@@ -214,7 +216,7 @@ def dashboard_cost(runs: int, options: RealtimeOptions) -> None:
           f"{runs} runs each way, alternately")
     print(load.line())
     print(f"  {'dashboard':<10} {'exit':>4} {'overruns B/P/E':>15} {'max late ms':>11} {'p99 late ms':>11} "
-          f"{'1 ms msgs Hz (min)':>18} {'snapshot cost us (mean/max)':>28}")
+          f"{'1 ms msgs Hz (min)':>18} {'progress task us (mean/max)':>28} {'runs (forced)':>13}")
     for dash, code, m in rows:
         nodes = m["run"]["realtime"]["nodes"]
         over = "/".join(str(nodes[n]["overruns"]) for n in ("BENCH", "PLANT", "ECU") if n in nodes)
@@ -224,8 +226,9 @@ def dashboard_cost(runs: int, options: RealtimeOptions) -> None:
         task = m["run"]["realtime"].get("housekeeping", {}).get("progress", {})
         cost = (f"{task['cost_mean_s'] * 1e6:.0f}/{task['cost_max_s'] * 1e6:.0f}"
                 if task.get("cost_mean_s") is not None else "-")
+        runs = f"{task['runs']} ({task['forced']})" if "runs" in task else "-"
         print(f"  {'on' if dash else 'off':<10} {code:>4} {over:>15} {late:>11.2f} {p99:>11.2f} {min(rates):>18.1f} "
-              f"{cost:>28}")
+              f"{cost:>28} {runs:>13}")
 
 
 def main() -> None:

@@ -98,6 +98,8 @@ def run(args, argv) -> int:
     progress = make_progress(scenario, settings, enabled=not args.no_dashboard,
                              console=Console(stderr=True) if args.json else None)
     options.on_progress = progress.update
+    # a live dashboard copies its snapshots in pieces
+    options.progress_due, options.progress_late = getattr(progress, "due", None), getattr(progress, "late", None)
     with progress:
         result = orchestrator.run()
     progress.final(result)

@@ -306,3 +306,56 @@ def test_renderer_process_draws_forwards_logs_and_never_blocks(tmp_path):
     assert summary["burst_dropped"] > 0 and summary["dropped"] == summary["burst_dropped"]
     assert summary["sent"] + summary["dropped"] >= 2001
     assert screen.index("a log line during the run") < screen.index("after close")
+
+
+@pytest.fixture(scope="module")
+def finished_orchestrator(tmp_path_factory):
+    """The orchestrator of a short lockstep run, once over (its bench still holds the view)."""
+    scenario = from_dict(SHORT)
+    orchestrator = Orchestrator(scenario, embedded_settings(), RunOptions(logs_dir=tmp_path_factory.mktemp("logs")))
+    assert orchestrator.run().passed
+    return orchestrator
+
+
+def test_a_realtime_snapshot_is_copied_one_piece_a_call(finished_orchestrator, monkeypatch):
+    """In a realtime run each call of update does one piece (the loop's slack holds a piece, not a
+    whole snapshot): the view, the copy, the pickle, the hand-over; then nothing until the next is due."""
+    orchestrator = finished_orchestrator
+    monkeypatch.setattr(orchestrator, "clock", "realtime")
+    console = capture_console()
+    live = dashboard.LiveDashboard(orchestrator.scenario, embedded_settings(), console, refresh_hz=0.001,
+                                   renderer="thread")
+    shown = []
+    live._live = type("FakeLive", (), {"refresh": lambda self: shown.append(live._data)})()
+    assert live.due() and not live.late()
+    for piece in range(dashboard.PIECES - 1):
+        live.update(orchestrator)
+        assert not shown and live.due(), piece  # under way: nothing handed over yet
+    assert live.running.last_t > 0  # the first piece took the view's trace into the so-far figures
+    live.update(orchestrator)
+    assert len(shown) == 1 and shown[0].view.t == orchestrator.bench.view.t
+    assert rendered(dashboard.render(shown[0])).count("SENSOR_FRAME") == 1
+    assert not live.due() and not live.late()  # the next one is due in 1000 s
+    live.update(orchestrator)
+    assert len(shown) == 1 and live._piece == 0
+    monkeypatch.setattr(live, "_last", live._last - dashboard.LATE_REFRESHES * live.refresh_s - 1)
+    assert live.due() and live.late()  # so late that its pieces are made without the slack
+
+
+def test_a_realtime_run_hands_its_dashboard_snapshots_over_in_pieces(tmp_path):
+    """The realtime loop calls a piecewise dashboard whenever a piece waits (RunOptions.progress_due)."""
+    scenario = from_dict({"name": "rt-dash", "clock": "realtime", "lead_in": 0.1, "ecu": {"Ts": 0.002},
+                          "shift": [{"command": "full", "T": 0.25, "dwell": 0.1}],
+                          "thresholds": {"rms_error": 5e-3, "max_error": 10e-3, "timeouts": 1000, "e2e_errors": 1000,
+                                         "opening_time": 2.0, "closing_time": 2.0, "traction_interruption": 2.0}})
+    console = capture_console()
+    live = dashboard.LiveDashboard(scenario, embedded_settings(), console, refresh_hz=20, renderer="thread")
+    shown = []
+    live._live = type("FakeLive", (), {"refresh": lambda self: shown.append(live._data)})()
+    options = RunOptions(logs_dir=tmp_path, silence_limit_s=60.0, on_progress=live.update, progress_due=live.due,
+                         progress_late=live.late)
+    result = Orchestrator(scenario, embedded_settings(), options).run()
+    assert result.status == "completed", result.error
+    task = result.metrics["run"]["realtime"]["housekeeping"]["progress"]
+    assert shown and task["runs"] >= dashboard.PIECES * len(shown)  # each snapshot took its pieces' calls
+    assert shown[-1].clock == "realtime" and all(a.view.t <= b.view.t for a, b in zip(shown, shown[1:]))
