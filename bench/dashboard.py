@@ -409,8 +409,8 @@ class LiveDashboard:
         """Copy a snapshot and hand it to the renderer at most ``refresh_hz`` times a second.
 
         In lockstep every call copies a whole snapshot (the so-far figures see every trace point).
-        In a realtime run a call does one piece of the next snapshot (:data:`PIECES`), when
-        :meth:`due`. The loop's housekeeping runs a task only in slack that fits it; a whole
+        In a realtime run with a renderer process a call does one piece of the next snapshot
+        (:data:`PIECES`), when :meth:`due`. The loop's housekeeping runs a task only in slack that fits it; a whole
         snapshot (0.7-1.3 ms measured) fitted none, so it ran forced every 0.4 s, making the
         nodes' next deadlines late.
         """
@@ -421,13 +421,19 @@ class LiveDashboard:
             from hil_common.contract import bitrate
 
             self._bitrate = bitrate(orchestrator.codec.db)
-        if orchestrator.clock == "realtime":
+        if orchestrator.clock == "realtime" and self.in_pieces:
             if self.due():
                 self._next_piece(orchestrator)
             return
         data = collect(orchestrator, self.running, self._bits, self._bitrate)
         if time.monotonic() - self._last >= self.refresh_s:
             self._show(data)
+
+    @property
+    def in_pieces(self) -> bool:
+        """A realtime run's snapshots are copied in pieces: with a renderer process only (drawing in the
+        run's thread, the last piece would be the whole draw, milliseconds, which no slack holds)."""
+        return self.process is not None
 
     def due(self) -> bool:
         """A piece of a realtime run's snapshot waits: one is under way, or the next one is due."""
@@ -451,16 +457,12 @@ class LiveDashboard:
         elif piece == 1:
             self._pending = collect(orchestrator, self.running, self._bits, self._bitrate, view=self._view)
             self._view = None
-        elif piece == 2 and self.process is not None:
+        elif piece == 2:
             self._encoded = self.process.encode("data", self._pending)
-        elif piece == PIECES - 1:
-            data, self._pending = self._pending, None
-            self._last, self._data = time.monotonic(), data
-            if self.process is not None:
-                encoded, self._encoded = self._encoded, None
-                self.process.send_encoded(encoded)
-            elif self._live is not None:
-                self._live.refresh()
+        else:
+            self._last, self._data, self._pending = time.monotonic(), self._pending, None
+            encoded, self._encoded = self._encoded, None
+            self.process.send_encoded(encoded)
 
     def _show(self, data: DashboardData) -> None:
         self._last, self._data = time.monotonic(), data

@@ -58,6 +58,7 @@ class RenderProcess:
     def __init__(self, stderr: bool = False, view: str = "run"):
         self.sent = self.dropped = 0
         self.cost_max_ns = self.cost_total_ns = 0
+        self._encode_ns = 0  #: the cost of the message :meth:`encode` made last, counted in its send's
         parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
         for s in (parent, child):
             s.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SOCKET_BUFFER)
@@ -100,19 +101,21 @@ class RenderProcess:
 
     def send(self, kind: str, payload) -> bool:
         """One message to the renderer; False when it was dropped (the renderer is behind or gone)."""
-        start = time.monotonic_ns()
-        return self.send_encoded(self.encode(kind, payload), start)
+        return self.send_encoded(self.encode(kind, payload))
 
-    @staticmethod
-    def encode(kind: str, payload) -> bytes:
+    def encode(self, kind: str, payload) -> bytes:
         """A message as :meth:`send_encoded` sends it (the two halves of :meth:`send`, for a caller that
-        spreads its work over the slack of a realtime loop)."""
-        return pickle.dumps((kind, payload), protocol=pickle.HIGHEST_PROTOCOL)
+        spreads its work over the slack of a realtime loop); its cost is counted in the send's."""
+        start = time.monotonic_ns()
+        data = pickle.dumps((kind, payload), protocol=pickle.HIGHEST_PROTOCOL)
+        self._encode_ns = time.monotonic_ns() - start
+        return data
 
-    def send_encoded(self, data: bytes, start_ns: int | None = None) -> bool:
+    def send_encoded(self, data: bytes) -> bool:
         """Send a message made by :meth:`encode`; False when it was dropped (too large, the renderer
-        behind or gone). ``start_ns``: when the message's making began (its cost is counted from there)."""
-        start = time.monotonic_ns() if start_ns is None else start_ns
+        behind or gone)."""
+        start = time.monotonic_ns() - self._encode_ns
+        self._encode_ns = 0
         ok = len(data) <= MAX_DATAGRAM
         if ok:
             try:

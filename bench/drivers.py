@@ -47,7 +47,7 @@ FLUSH_PERIOD_S = 0.05  #: at most this much wall time unflushed in lockstep
 #: last (about 1.4 us a frame) in the loop's slack, which must hold it: 10 ms of frames is ~70 us
 FLUSH_PERIOD_REALTIME_S = 0.01
 #: realtime: the "progress" task's period; with a dashboard that copies a snapshot a piece at a time
-#: (RunOptions.progress_due), the period between its pieces
+#: (RunOptions.progress_pieces), the period between its pieces
 PROGRESS_PERIOD_REALTIME_S, PROGRESS_PIECE_PERIOD_S = 0.1, 0.002
 #: the log copies (BLF, MF4) of a realtime run: a piece every 1 ms of slack while a chunk waits;
 #: forced when this many chunks (64 frames each) wait, so that memory stays bounded
@@ -369,10 +369,10 @@ class RealtimeDriver:
         """The dashboard's task: a piece of a snapshot whenever one waits (judged by the pieces' mean
         cost: each piece fits the slack that the whole snapshot never fitted), or plain progress."""
         run = self.run
-        due = run.options.progress_due
-        if due is None:
+        pieces = run.options.progress_pieces
+        if pieces is None:
             return Task("progress", PROGRESS_PERIOD_REALTIME_S, run.progress)
-        return Task("progress", PROGRESS_PIECE_PERIOD_S, run.progress, waiting=due, urgent=run.options.progress_late,
+        return Task("progress", PROGRESS_PIECE_PERIOD_S, run.progress, waiting=pieces.due, urgent=pieces.late,
                     by_mean=True)
 
     def _watch(self) -> None:

@@ -89,11 +89,11 @@ class RunOptions:
     bus_timing: str | bool | None = None
     realtime: RealtimeOptions = field(default_factory=RealtimeOptions)  #: the bench PC's options
     on_progress: Callable[["Orchestrator"], None] | None = None
-    #: realtime: a dashboard that copies its snapshots a piece per call (bench.dashboard.LiveDashboard) says
-    #: here when a piece waits (its calls are then made only then, when the slack fits one), and when its
-    #: snapshot is so late that the next piece is made without the slack
-    progress_due: Callable[[], bool] | None = None
-    progress_late: Callable[[], bool] | None = None
+    #: realtime: a dashboard whose ``on_progress`` copies a snapshot a piece per call (a
+    #: bench.dashboard.LiveDashboard with a renderer process): its ``due()`` says when a piece waits
+    #: (the calls are made only then, when the slack fits one), its ``late()`` when the snapshot is so
+    #: late that the next piece is made without the slack
+    progress_pieces: object | None = None
     #: lockstep: the longest a node process that is alive may take to answer one phase
     ack_timeout_s: float = field(default_factory=lambda: env_seconds("CLUTCH_BENCH_ACK_TIMEOUT", 600.0))
     #: the longest a node process may be alive without using CPU while the bench waits for it

@@ -358,9 +358,9 @@ class ShiftProfile:
 
     def r_array(self, t: np.ndarray) -> np.ndarray:
         """``r`` over an array of times (compiled: the same function the ECU's lazy reference runs)."""
-        t = np.ascontiguousarray(t, dtype=np.float64)
-        r = np.empty(t.shape)
-        _raw_of_times(*self.constants()[:-1], t.reshape(-1), r.reshape(-1))
+        t = np.asarray(t, dtype=np.float64)
+        r = np.empty(t.shape)  # a 0-d time gives a 0-d r, as numpy would
+        _raw_of_times(*self.constants()[:-1], np.ascontiguousarray(t).reshape(-1), r.reshape(-1))
         return r
 
     def constants(self, Tr: float = TR_DEFAULT) -> tuple:

@@ -98,9 +98,9 @@ def run(args, argv) -> int:
     progress = make_progress(scenario, settings, enabled=not args.no_dashboard,
                              console=Console(stderr=True) if args.json else None)
     options.on_progress = progress.update
-    # a live dashboard copies its snapshots in pieces
-    options.progress_due, options.progress_late = getattr(progress, "due", None), getattr(progress, "late", None)
-    with progress:
+    with progress:  # (a live dashboard knows once entered whether it has a renderer process)
+        if getattr(progress, "in_pieces", False):
+            options.progress_pieces = progress
         result = orchestrator.run()
     progress.final(result)
     if args.json:

@@ -317,22 +317,35 @@ def finished_orchestrator(tmp_path_factory):
     return orchestrator
 
 
+class _Renderer:
+    """A renderer process's side as the dashboard uses it: what it was handed."""
+
+    def __init__(self):
+        self.shown, self.encoded = [], 0
+
+    def encode(self, kind, payload):
+        self.encoded += 1
+        return (kind, payload)
+
+    def send_encoded(self, message) -> bool:
+        self.shown.append(message[1])
+        return True
+
+
 def test_a_realtime_snapshot_is_copied_one_piece_a_call(finished_orchestrator, monkeypatch):
     """In a realtime run each call of update does one piece (the loop's slack holds a piece, not a
     whole snapshot): the view, the copy, the pickle, the hand-over; then nothing until the next is due."""
     orchestrator = finished_orchestrator
     monkeypatch.setattr(orchestrator, "clock", "realtime")
-    console = capture_console()
-    live = dashboard.LiveDashboard(orchestrator.scenario, embedded_settings(), console, refresh_hz=0.001,
-                                   renderer="thread")
-    shown = []
-    live._live = type("FakeLive", (), {"refresh": lambda self: shown.append(live._data)})()
-    assert live.due() and not live.late()
+    live = dashboard.LiveDashboard(orchestrator.scenario, embedded_settings(), capture_console(), refresh_hz=0.001)
+    live.process = renderer = _Renderer()
+    assert live.in_pieces and live.due() and not live.late()
     for piece in range(dashboard.PIECES - 1):
         live.update(orchestrator)
-        assert not shown and live.due(), piece  # under way: nothing handed over yet
-    assert live.running.last_t > 0  # the first piece took the view's trace into the so-far figures
+        assert not renderer.shown and live.due(), piece  # under way: nothing handed over yet
+    assert live.running.last_t > 0 and renderer.encoded == 1  # the view's trace taken, the copy pickled
     live.update(orchestrator)
+    shown = renderer.shown
     assert len(shown) == 1 and shown[0].view.t == orchestrator.bench.view.t
     assert rendered(dashboard.render(shown[0])).count("SENSOR_FRAME") == 1
     assert not live.due() and not live.late()  # the next one is due in 1000 s
@@ -342,20 +355,31 @@ def test_a_realtime_snapshot_is_copied_one_piece_a_call(finished_orchestrator, m
     assert live.due() and live.late()  # so late that its pieces are made without the slack
 
 
+def test_a_realtime_dashboard_drawing_in_the_runs_thread_copies_whole_snapshots(finished_orchestrator, monkeypatch):
+    """Without a renderer process the last piece would be the whole draw (milliseconds): no pieces then."""
+    orchestrator = finished_orchestrator
+    monkeypatch.setattr(orchestrator, "clock", "realtime")
+    live = dashboard.LiveDashboard(orchestrator.scenario, embedded_settings(), capture_console(), refresh_hz=1000,
+                                   renderer="thread")
+    drawn = []
+    live._live = type("FakeLive", (), {"refresh": lambda self: drawn.append(live._data)})()
+    assert not live.in_pieces
+    live.update(orchestrator)
+    assert len(drawn) == 1 and drawn[0].view.t == orchestrator.bench.view.t
+
+
 def test_a_realtime_run_hands_its_dashboard_snapshots_over_in_pieces(tmp_path):
-    """The realtime loop calls a piecewise dashboard whenever a piece waits (RunOptions.progress_due)."""
+    """The realtime loop calls a piecewise dashboard whenever a piece waits (RunOptions.progress_pieces)."""
     scenario = from_dict({"name": "rt-dash", "clock": "realtime", "lead_in": 0.1, "ecu": {"Ts": 0.002},
                           "shift": [{"command": "full", "T": 0.25, "dwell": 0.1}],
                           "thresholds": {"rms_error": 5e-3, "max_error": 10e-3, "timeouts": 1000, "e2e_errors": 1000,
                                          "opening_time": 2.0, "closing_time": 2.0, "traction_interruption": 2.0}})
-    console = capture_console()
-    live = dashboard.LiveDashboard(scenario, embedded_settings(), console, refresh_hz=20, renderer="thread")
-    shown = []
-    live._live = type("FakeLive", (), {"refresh": lambda self: shown.append(live._data)})()
-    options = RunOptions(logs_dir=tmp_path, silence_limit_s=60.0, on_progress=live.update, progress_due=live.due,
-                         progress_late=live.late)
+    live = dashboard.LiveDashboard(scenario, embedded_settings(), capture_console(), refresh_hz=20)
+    live.process = renderer = _Renderer()
+    options = RunOptions(logs_dir=tmp_path, silence_limit_s=60.0, on_progress=live.update, progress_pieces=live)
     result = Orchestrator(scenario, embedded_settings(), options).run()
     assert result.status == "completed", result.error
     task = result.metrics["run"]["realtime"]["housekeeping"]["progress"]
+    shown = renderer.shown
     assert shown and task["runs"] >= dashboard.PIECES * len(shown)  # each snapshot took its pieces' calls
     assert shown[-1].clock == "realtime" and all(a.view.t <= b.view.t for a, b in zip(shown, shown[1:]))

@@ -258,7 +258,8 @@ def test_a_lazy_reference_makes_the_same_rows_as_read_and_none_beyond(kind, T):
     assert np.array_equal(lazy.xvaj, eager.xvaj) and np.array_equal(lazy.r, eager.r)  # bit for bit, whatever the chunks
 
 
-def test_the_compiled_raw_samples_are_the_profiles_numbers():
+def test_the_lazy_references_raw_samples_are_the_profiles_at_its_instants():
+    """The lazy reference makes r_k at k * Tr, chunk by chunk; the profile's r_array at np.arange(n) * Tr."""
     from soft_ecu.reference import ReferenceTrajectory
 
     rng = np.random.default_rng(11)
@@ -268,3 +269,10 @@ def test_the_compiled_raw_samples_are_the_profiles_numbers():
                                x_start=float(rng.uniform(0, 9e-3)), tail=float(rng.uniform(0, 0.5)))
         lazy = ReferenceTrajectory.lazy(profile, 0.0, TR)
         assert np.array_equal(lazy.r, profile.r_array(lazy.t)), profile
+
+
+def test_a_set_point_keeps_the_shape_of_its_times():
+    profile = ShiftProfile(0.7, "full", t0=0.0)
+    assert profile.r_array(np.float64(0.1)).shape == ()
+    assert profile.r_array(np.zeros((2, 3))).shape == (2, 3)
+    assert float(profile.r_array(0.1)) == profile.r(0.1) == 8e-3
