@@ -410,9 +410,9 @@ class LiveDashboard:
 
         In lockstep every call copies a whole snapshot (the so-far figures see every trace point).
         In a realtime run with a renderer process a call does one piece of the next snapshot
-        (:data:`PIECES`), when :meth:`due`. The loop's housekeeping runs a task only in slack that fits it; a whole
-        snapshot (0.7-1.3 ms measured) fitted none, so it ran forced every 0.4 s, making the
-        nodes' next deadlines late.
+        (:data:`PIECES`), when :meth:`due`. The loop's housekeeping runs a task only in slack that
+        fits it; a whole snapshot (0.7-1.3 ms measured) fitted none, so it ran forced every 0.4 s,
+        making the nodes' next deadlines late.
         """
         if orchestrator.bench is None:
             return

@@ -2,7 +2,7 @@
 chunk of frames runs through, with the arithmetic of the frame-by-frame Python, step for step, so
 the figures are the same bit for bit whichever way a run is fed (``tests/bench/test_metric_stream.py``).
 
-Imported by an accumulator made ``compiled`` (a lockstep run's), and by no other.
+Imported by an accumulator made ``compiled`` (a lockstep run's with its nodes in-process), and by no other.
 """
 
 from __future__ import annotations

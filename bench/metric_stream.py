@@ -137,9 +137,10 @@ class RunAccumulator:
         timeout_factor: a silence longer than this many periods is a timeout.
         plots: keep the plots' data (:attr:`plot_data`); False for figures alone.
         compiled: take a chunk's per-frame recurrences (cycle figures, E2E) in compiled loops, the
-            same numbers: for a process whose nodes run numba's kernels anyway (a lockstep run); in
-            one that runs none (``clutch-bench report``) numba's first call would cost more (0.4-0.5 s)
-            than the loops save (0.6 us a frame).
+            same numbers: for a process whose nodes run numba's kernels anyway (a lockstep run with
+            its nodes in-process); in one that runs none (``clutch-bench report``, a bench whose
+            nodes are processes) numba's first call would cost more (0.4-0.5 s) than the loops save
+            (0.6 us a frame).
     """
 
     def __init__(self, scenario, *, timeout_factor: float, plots: bool = True, codec: Codec | None = None,

@@ -222,8 +222,9 @@ class Orchestrator:
                 self.plotter = PlotWorker.start()
             else:  # a realtime run draws its plots itself: no worker warming up beside its deadlines
                 prestart.discard(prestart.PLOTS)
-            # the figures, frame by frame as they are logged (in lockstep a chunk at a time, compiled)
-            self.accumulator = accumulator(self.scenario, compiled=self.clock == "lockstep")
+            # the figures, frame by frame as they are logged; in lockstep a chunk at a time, compiled
+            # where the nodes in this process have run numba's kernels already (its first call: 0.3-0.5 s)
+            self.accumulator = accumulator(self.scenario, compiled=self.clock == "lockstep" and bool(self.host.hosted))
             recorder = self.recorder = Recorder(self.run_dir, lockstep=self.clock == "lockstep",
                                                 log_epoch=self.options.log_epoch,
                                                 sinks=(self.accumulator, *self.options.frame_sinks),

@@ -102,8 +102,10 @@ def test_node_processes_get_the_whole_resolved_bus_configuration(tmp_path, monke
 
     monkeypatch.setattr(node_host_module, "NodeProcess", FakeProcess)
     settings = _shared_bus_settings()
-    result = Orchestrator(from_dict(SHORT), settings, RunOptions(logs_dir=tmp_path, force_bus_load=True)).run()
+    orchestrator = Orchestrator(from_dict(SHORT), settings, RunOptions(logs_dir=tmp_path, force_bus_load=True))
+    result = orchestrator.run()
     assert result.status == "error" and started
+    assert not orchestrator.accumulator.compiled  # no node in this process: no numba for the figures' chunks
     argv = started[0]
     bus_json = argv[argv.index("--bus-json") + 1]
     # what the node process's own command line makes of it: the very configuration the bench resolved

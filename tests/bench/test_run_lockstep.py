@@ -123,7 +123,9 @@ def test_corrupted_sensor_crc_is_detected_by_the_ecu(tmp_path):
                           "shift": [{"command": "open", "T": 0.5, "dwell": 0.3}],
                           "fault": [{"at": 0.45, "type": "SENSOR_CRC_CORRUPT", "duration": 0.01,
                                      "expect_fault": "SENSOR_E2E"}]})
-    result = _run(tmp_path, scenario)
+    orchestrator = Orchestrator(scenario, embedded_settings(), RunOptions(logs_dir=tmp_path, log_epoch=EPOCH))
+    result = orchestrator.run()
+    assert orchestrator.accumulator.compiled  # the nodes are in this process: the log's E2E counted compiled
     assert result.metrics["messages"]["SENSOR_FRAME"]["e2e"]["crc_errors"] == 10
     assert any(e["fault"] == "SENSOR_E2E" for e in result.metrics["ecu_events"])
 
