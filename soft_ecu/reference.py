@@ -360,13 +360,13 @@ class ShiftProfile:
         """``r`` over an array of times (compiled: the same function the ECU's lazy reference runs)."""
         t = np.asarray(t, dtype=np.float64)
         r = np.empty(t.shape)  # a 0-d time gives a 0-d r, as numpy would
-        _raw_of_times(*self.constants()[:-1], np.ascontiguousarray(t).reshape(-1), r.reshape(-1))
+        _raw_of_times(*self.constants(), np.ascontiguousarray(t).reshape(-1), r.reshape(-1))
         return r
 
-    def constants(self, Tr: float = TR_DEFAULT) -> tuple:
-        """(kind code, T, t0, x_open, x_kp, x_e, x_start, Tr): the profile as the compiled set-point takes it."""
+    def constants(self) -> tuple:
+        """(kind code, T, t0, x_open, x_kp, x_e, x_start): the profile as the compiled set-point takes it."""
         return (_KIND_CODE[self.kind], float(self.T), float(self.t0), float(self.x_open), float(self.x_kp),
-                float(self.x_e), float(self.x_start), float(Tr))
+                float(self.x_e), float(self.x_start))
 
 
 class ReferenceTrajectory:
@@ -401,7 +401,7 @@ class ReferenceTrajectory:
         trajectory._rows = np.empty((n, 4))
         g, buf = _generator_state(float(x0), N)
         trajectory._filled = 0
-        trajectory._profile = profile.constants(Tr)
+        trajectory._profile = (*profile.constants(), float(Tr))  # as _raw_samples takes them
         trajectory._generator = (_check_positive("vmax", vmax), _check_positive("amax", amax), N, float(Tr), g, buf)
         return trajectory
 

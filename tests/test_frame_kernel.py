@@ -46,6 +46,18 @@ def test_profile_1_header_is_the_librarys(mode):
                                  offset=s.offset)
 
 
+def _protected_frames(rng, sender, frame: int, count: int):
+    """``count`` random frames protected by ``sender``: counters repeated, stepped or jumped, one in
+    five with a flipped bit."""
+    for _ in range(count):
+        buf = bytearray(rng.randrange(256) for _ in range(frame))
+        sender.counter = (sender.counter + rng.choice([0, 0, 1, 2, 5, 14])) % 15
+        sender.protect(buf)
+        if rng.random() < 0.2:
+            buf[rng.randrange(frame)] ^= 1 << rng.randrange(8)
+        yield bytes(buf)
+
+
 @pytest.mark.parametrize("mode", sorted(MODES))
 def test_profile_1_check_and_sequence_are_the_receivers(mode):
     rng = random.Random("check" + mode)
@@ -53,13 +65,7 @@ def test_profile_1_check_and_sequence_are_the_receivers(mode):
         frame, s = _settings(rng, mode)
         sender, python, compiled = E2ESender(s, frame), E2EReceiver(s, frame), E2EReceiver(s, frame)
         lay = layout(header_row(frame, s, 0), [])
-        for _ in range(60):
-            buf = bytearray(rng.randrange(256) for _ in range(frame))
-            sender.counter = (sender.counter + rng.choice([0, 0, 1, 2, 5, 14])) % 15
-            sender.protect(buf)
-            if rng.random() < 0.2:
-                buf[rng.randrange(frame)] ^= 1 << rng.randrange(8)
-            data = bytes(buf)
+        for data in _protected_frames(rng, sender, frame, 60):
             status = compiled.record(check_frame(data, lay, compiled.state, np.zeros(0)) & 7)
             assert status == python.check(data)
             assert compiled.counters == python.counters
@@ -81,14 +87,7 @@ def test_a_batch_of_frames_is_counted_as_the_receiver_counts_it_frame_by_frame(m
         frame, s = _settings(rng, mode)
         s = replace(s, max_delta_counter=rng.randrange(1, 15))
         sender, python, compiled = E2ESender(s, frame), E2EReceiver(s, frame), E2EReceiver(s, frame)
-        frames = []
-        for _ in range(120):
-            buf = bytearray(rng.randrange(256) for _ in range(frame))
-            sender.counter = (sender.counter + rng.choice([0, 0, 1, 2, 5, 14])) % 15
-            sender.protect(buf)
-            if rng.random() < 0.2:
-                buf[rng.randrange(frame)] ^= 1 << rng.randrange(8)
-            frames.append(bytes(buf))
+        frames = list(_protected_frames(rng, sender, frame, 120))
         rows = e2e_layout(compiled)
         at = 0
         while at < len(frames):
