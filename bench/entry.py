@@ -1,5 +1,6 @@
-"""The ``clutch-bench`` console script: a Ctrl-C while the bench's modules are still loading ends
-quietly with the signal's status, like one at any later moment (:func:`bench.cli.main`); python-can
+"""The ``clutch-bench`` console script: a Ctrl-C or SIGTERM while the bench's modules are still
+loading sets the same flag as one at any later moment (:mod:`bench.interrupts`), and the command
+ends quietly with the signal's status before it starts (:func:`bench.cli.main`); python-can
 is imported without its MDF classes where the command does not need them (:mod:`bench.lean_import`),
 after a ``run`` has started its MF4 writer's child (:mod:`bench.prestart`);
 and the process ends without tearing the interpreter down (:func:`console`)."""
@@ -14,6 +15,14 @@ import sys
 
 def main() -> int:
     try:
+        from bench.interrupts import signals_as_flag  # the standard library only
+    except KeyboardInterrupt:
+        print("clutch-bench: stopped by SIGINT while starting", file=sys.stderr)
+        return 128 + signal.SIGINT
+    # From here a signal sets the flag the command reads once its modules are loaded (bench.cli.main
+    # shares it); it never raises inside an import, where Python can only print it as "Exception
+    # ignored" (a KeyboardInterrupt in importlib's module-lock callback) and the import goes on.
+    with signals_as_flag():
         from bench import prestart
 
         prestart.for_command_line(sys.argv[1:])  # first: the child's imports overlap this process's
@@ -21,10 +30,8 @@ def main() -> int:
 
         prepare(sys.argv[1:])
         from bench.cli import main as cli_main
-    except KeyboardInterrupt:
-        print("clutch-bench: stopped by SIGINT while starting", file=sys.stderr)
-        return 128 + signal.SIGINT
-    return cli_main()
+
+        return cli_main()
 
 
 def console() -> None:

@@ -49,3 +49,25 @@ def test_a_signal_at_any_moment_ends_cleanly(run_dir, tmp_path, command, delay):
     signals = folder / "signals" / "signals.json"
     if signals.exists():
         json.loads(signals.read_text())
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_the_modules_load_stops_the_command_before_it_starts(sig):
+    """The signal lands inside an import (sent by an import hook as bench.cli is looked for): it sets
+    the flag the command reads, never raises there (where Python can only print it as "Exception
+    ignored", and the import goes on), and the command ends with the signal's status."""
+    code = ("import os, sys\n"
+            "class Hook:\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            "        if name == 'bench.cli':\n"
+            f"            os.kill(os.getpid(), {int(sig)})\n"
+            "        return None\n"
+            "sys.meta_path.insert(0, Hook())\n"
+            "sys.argv = ['clutch-bench', 'dbc']\n"
+            "from bench.entry import main\n"
+            "sys.exit(main())\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr, proc.stderr
+    assert proc.returncode == 128 + sig, (proc.returncode, proc.stderr)
+    assert f"clutch-bench dbc: stopped by {signal.Signals(sig).name} before it started" in proc.stderr
+    assert proc.stdout == ""  # the command did not run
