@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-host test-vcan bench clean
+.PHONY: demo test test-host test-vcan bench bytecode clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -12,7 +12,12 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-demo: $(STAMP)
+# The project's .pyc written before its processes start: Python writes none itself where
+# PYTHONDONTWRITEBYTECODE is set, and every process would compile the project again (tools/compile_bytecode.py).
+bytecode: $(STAMP)
+	$(PY) tools/compile_bytecode.py
+
+demo: bytecode
 	$(VENV)/bin/clutch-bench run demo --pace 1
 
 # The host tier first, then the real SocketCAN tier (on the host when its kernel has vcan,
@@ -20,13 +25,13 @@ demo: $(STAMP)
 test: test-host
 	$(MAKE) test-vcan
 
-test-vcan: $(STAMP)
+test-vcan: bytecode
 	bash tools/vcan_tier.sh
 
-test-host: $(STAMP)
+test-host: bytecode
 	$(PY) -m pytest -q
 
-bench: $(STAMP)
+bench: bytecode
 	$(PY) benchmarks/run_all.py
 
 clean:

@@ -20,7 +20,9 @@ printed beside its floor, followed by where the time goes (cProfile's top entrie
   its wall time beside it, its CPU per tick by part (each node, the recorder, the rest), the
   run's set-up and post-run work (logs, metrics, report, plots), and the whole command's wall and
   CPU time in a subprocess (floor 1.5 s wall) with the interpreter's start-up and the run
-  command's imports (``clutch-bench run --help``) shown apart.
+  command's imports (``clutch-bench run --help``) shown apart. Warm means numba's caches and the
+  project's bytecode written (:mod:`tools.compile_bytecode`: where ``PYTHONDONTWRITEBYTECODE`` is
+  set, as on this project's machines, no run writes it and each would compile the project again).
 """
 
 from __future__ import annotations
@@ -367,6 +369,8 @@ def whole_command() -> bool:
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
+    # warm includes the project's bytecode: a first run writes it, unless PYTHONDONTWRITEBYTECODE is set
+    subprocess.run([sys.executable, str(ROOT / "tools" / "compile_bytecode.py")], check=True, stdout=subprocess.DEVNULL)
     with tempfile.TemporaryDirectory() as cwd:
         run(["run", "demo", "--no-dashboard"], cwd)  # warm
         runs = [run(["run", "demo", "--no-dashboard"], cwd) for _ in range(3)]
@@ -377,6 +381,8 @@ def whole_command() -> bool:
           f"(by CPU: {_mark(cpu <= DEMO_WALL_S)})")
     print(f"  of which interpreter start-up and the run command's imports (`clutch-bench run --help`): "
           f"{min(r[0] for r in starts):.2f} s wall, {min(r[1] for r in starts):.2f} s CPU")
+    print(f"  (the project's bytecode written first by tools/compile_bytecode.py; PYTHONDONTWRITEBYTECODE is "
+          f"{'set' if os.environ.get('PYTHONDONTWRITEBYTECODE') else 'not set'} here)")
     return wall <= DEMO_WALL_S
 
 

@@ -226,6 +226,11 @@ fi
 export PATH="$VENV_BIN:$PATH"
 have vng || give_up "vng (virtme-ng) not found (pip install virtme-ng)"
 
+# bytecode: written once on the host; the guest reads it (it can write nothing to the checkout,
+# and would compile the project's modules in every process, at ten times slower Python).
+"$PY" "$REPO/tools/compile_bytecode.py" >"$RESULTS/bytecode.log" 2>&1 ||
+    say "note: writing the project's bytecode failed (see $RESULTS/bytecode.log); the guest will compile"
+
 # numba: compile once on the host for a generic CPU; the guest uses the same cache entries.
 NUMBA_CPU_NAME=generic "$PY" "$REPO/tools/warm_numba_cache.py" >"$RESULTS/numba-warm.log" 2>&1 ||
     say "note: warming the numba cache failed (see $RESULTS/numba-warm.log); the guest will compile"
