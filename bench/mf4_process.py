@@ -37,6 +37,7 @@ if __name__ == "__main__":  # the child ignores Ctrl-C from its first import on:
 
 import json
 import logging
+import os
 import queue
 import select
 import struct
@@ -257,4 +258,10 @@ def _say(line: str) -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(serve())
+    code = serve()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # Everything is written and closed (the answer, the file, asammdf's temporary file): the
+    # interpreter's teardown, 0.1-0.4 s of freeing pandas' and asammdf's modules one by one, is
+    # skipped. The run waits for this process to end (its pipes' end of file), not for its answer alone.
+    os._exit(code)
