@@ -17,6 +17,7 @@ this process ends, and writes nothing; a realtime run ends the plot worker at on
 from __future__ import annotations
 
 import logging
+import os
 import subprocess
 import sys
 
@@ -28,6 +29,12 @@ HELPERS = {MF4: ("bench.mf4_process", False), PLOTS: ("bench.plot_worker", True)
 #: the commands whose runs use the helpers (bench.commands.run_cmd: mf4_process=True, a plot worker in lockstep)
 COMMANDS = frozenset({"run"})
 _HELP = frozenset({"-h", "--help"})
+#: how much lower the helpers' priority is than the run's (nice). The run's own process is what the
+#: command waits for: its imports, set-up and loop on one core, the helpers' imports (as long again)
+#: beside it. At the same priority the three share the two cores and the run gets about two thirds
+#: of one; below it, the run keeps its core and the helpers take the other and whatever the run
+#: leaves (it waits for them only at the end). Demo command, median of 10 alternating: 2.52 -> 2.11 s.
+HELPER_NICENESS = 10
 
 _waiting: dict[str, subprocess.Popen] = {}  #: the helpers started here, until a run takes them
 
@@ -79,7 +86,13 @@ def discard(kind: str) -> None:
 
 
 def spawn(kind: str) -> subprocess.Popen:
-    """A new helper ``kind`` (``python -m`` its module), its pipes to this process."""
+    """A new helper ``kind`` (``python -m`` its module), its pipes to this process, at a lower
+    priority (:data:`HELPER_NICENESS`)."""
     module, text = HELPERS[kind]
-    return subprocess.Popen([sys.executable, "-m", module], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=text)
+    process = subprocess.Popen([sys.executable, "-m", module], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=text)
+    try:
+        os.setpriority(os.PRIO_PROCESS, process.pid, os.getpriority(os.PRIO_PROCESS, 0) + HELPER_NICENESS)
+    except OSError as exc:  # (a platform without it, or a policy that refuses): the helper runs as it is
+        log.debug("the %s helper keeps this process's priority: %s", kind, exc)
+    return process

@@ -136,6 +136,23 @@ def test_only_a_run_starts_the_helpers_ahead_and_one_nobody_takes_ends_writing_n
     assert child.wait(120) == 0 and out.decode().splitlines() == ['{"ready": true}']
 
 
+def test_the_helpers_run_below_the_run_s_priority():
+    """The run's own process is what the command waits for: its helpers yield the core to it."""
+    import os
+
+    from bench import prestart
+
+    assert prestart.HELPER_NICENESS > 0
+    for kind in (prestart.MF4, prestart.PLOTS):
+        child = prestart.spawn(kind)
+        try:
+            assert os.getpriority(os.PRIO_PROCESS, child.pid) == (
+                os.getpriority(os.PRIO_PROCESS, 0) + prestart.HELPER_NICENESS), kind
+        finally:
+            child.communicate(timeout=120)  # its stdin's end: nobody takes it, it ends writing nothing
+        assert child.returncode == 0, kind
+
+
 def test_the_run_takes_the_helpers_started_ahead(tmp_path, monkeypatch):
     from bench import prestart
     from bench.plot_worker import PlotWorker
