@@ -55,27 +55,47 @@ def captured_run(tmp_path_factory, vcan_channel) -> tuple[Path, Path, Path]:
     scenario.write_text(SCENARIO)
     capture = tmp / "capture.log"
     with open(capture, "w") as out:
-        candump = subprocess.Popen(["candump", "-L", vcan_channel], stdout=out, stdin=subprocess.DEVNULL)
+        # a 4 MiB receive buffer (SO_RCVBUFFORCE: root in the VM): a candump that the guest's busy
+        # processes keep off the CPU for a while must not lose frames to a full socket queue
+        candump = subprocess.Popen(["candump", "-L", "-r", str(4 << 20), vcan_channel], stdout=out,
+                                   stdin=subprocess.DEVNULL)
         try:
             wait_until_listening()
             proc = subprocess.run(_cli("run", scenario, "--logs", tmp / "logs", "--no-dashboard", "--interface",
                                        "socketcan", "--channel", vcan_channel),
                                   capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=900)
+            runs = sorted((tmp / "logs").glob("*/metrics.json"))
+            if runs:
+                _wait_for_lines(capture, len(read_run_log(runs[0].parent).frames), limit_s=60.0)
         finally:
-            time.sleep(0.5)  # the last frames reach candump's socket
             candump.send_signal(signal.SIGINT)
             candump.wait(30)
-    runs = sorted((tmp / "logs").glob("*/metrics.json"))
     assert runs and proc.returncode == 0, f"exit {proc.returncode}\n{proc.stdout}\n{proc.stderr}"
     return runs[0].parent, capture, scenario
+
+
+def _wait_for_lines(path: Path, count: int, limit_s: float) -> None:
+    """Until candump has written ``count`` lines (the run's frames; at most ``limit_s``): SIGINT ends it
+    without reading what is still queued on its socket."""
+    end = time.monotonic() + limit_s
+    while time.monotonic() < end and path.read_bytes().count(b"\n") < count:
+        time.sleep(0.1)
+
+
+def _first_difference(theirs: list, ours: list) -> str:
+    """Where two frame lists part: counts, the first index that differs and the frames around it."""
+    k = next((i for i, (a, b) in enumerate(zip(theirs, ours)) if a != b), min(len(theirs), len(ours)))
+    return (f"candump {len(theirs)} frames, the bench {len(ours)}; first difference at {k}: "
+            f"candump {theirs[k:k + 3]}, the bench {ours[k:k + 3]}")
 
 
 def test_the_candump_capture_holds_the_runs_frames_at_its_ticks(captured_run):
     run_dir, capture, _ = captured_run
     ours, theirs = read_run_log(run_dir), read_log(capture)
     assert theirs.complete and theirs.format == "candump -L" and theirs.time_base == "lockstep"
-    assert [(f.t, f.arbitration_id, f.data) for f in theirs.frames] == \
-        [(f.t, f.arbitration_id, f.data) for f in ours.frames]
+    theirs_frames = [(f.t, f.arbitration_id, f.data) for f in theirs.frames]
+    ours_frames = [(f.t, f.arbitration_id, f.data) for f in ours.frames]
+    assert theirs_frames == ours_frames, _first_difference(theirs_frames, ours_frames)
 
 
 def test_report_from_the_candump_capture_gives_the_runs_verdicts(captured_run, tmp_path):
