@@ -9,8 +9,9 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import math
+
 import numpy as np
-from scipy.linalg import expm
 
 from plant_emulator.config import PlantConfig
 
@@ -61,6 +62,8 @@ def zoh(Ap: np.ndarray, Bp: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarra
     Returns:
         (Phi, Gamma) with Phi = expm(Ap*h), Gamma = int_0^h expm(Ap*t) dt Bp.
     """
+    from scipy.linalg import expm  # 0.13-0.2 s to import: only the tests' full-model reference needs it
+
     nz, nu = Bp.shape
     aug = np.zeros((nz + nu, nz + nu))
     aug[:nz, :nz] = Ap * h
@@ -69,13 +72,45 @@ def zoh(Ap: np.ndarray, Bp: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarra
     return e[:nz, :nz].copy(), e[:nz, nz:].copy()
 
 
+def zoh_2x2(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ZOH discretisation of a 2-state system, in closed form.
+
+    With mu = tr(A)/2 and q = det(A) - mu^2, A's eigenvalues are mu +- sqrt(-q) and
+    expm(A h) = c I + s (A - mu I): c = e^(mu h) cos(w h), s = e^(mu h) sin(w h)/w with w = sqrt(q)
+    for a complex pair; the cosh and sinh of sqrt(-q) h (as half sums and differences of the two
+    exponentials) for a real pair; c = e^(mu h), s = h e^(mu h) for a double one. Gamma is
+    A^-1 (Phi - I) B, with Phi - I formed from expm1 (and cos - 1 = -2 sin^2) so that a short step
+    loses no digits to the subtraction. A must be invertible: a pipeline mode's block is (its
+    determinant is 4 kappa^2 / (Cl Il) > 0).
+    """
+    mu = 0.5 * (A[0, 0] + A[1, 1])
+    q = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0] - mu * mu
+    if q > 0.0:
+        w = math.sqrt(q)
+        grow, cos = math.exp(mu * h), math.cos(w * h)
+        c, s = grow * cos, grow * math.sin(w * h) / w
+        c_minus_1 = math.expm1(mu * h) * cos - 2.0 * math.sin(0.5 * w * h) ** 2
+    elif q < 0.0:
+        w = math.sqrt(-q)
+        fast, slow = (mu - w) * h, (mu + w) * h
+        c, c_minus_1 = 0.5 * (math.exp(fast) + math.exp(slow)), 0.5 * (math.expm1(fast) + math.expm1(slow))
+        # the sinh form where the exponentials' difference would cancel, the difference where sinh overflows
+        s = math.exp(mu * h) * math.sinh(w * h) / w if w * h < 1.0 else 0.5 * (math.exp(slow) - math.exp(fast)) / w
+    else:
+        c, c_minus_1, s = math.exp(mu * h), math.expm1(mu * h), h * math.exp(mu * h)
+    shifted = A - mu * np.eye(2)
+    Phi = c * np.eye(2) + s * shifted
+    return Phi, np.linalg.solve(A, (c_minus_1 * np.eye(2) + s * shifted) @ B)
+
+
 def discretise(cfg: PlantConfig, h: float | None = None) -> DiscreteLine:
     """Precompute the one-step line quantities for step h (default cfg.h).
 
-    Ap couples pi_i only with eta_i, so Phi and Gamma are block diagonal. Each
-    mode's 2x2 block is discretised by its own Van Loan exponential: this keeps
-    the structural zeros exact (the full 10x10 exponential leaves round-off of
-    the order of 1e-16 * |Phi| there) and agrees with ``zoh`` on the full model.
+    Ap couples pi_i only with eta_i, so Phi and Gamma are block diagonal. Each mode's 2x2 block
+    is discretised on its own, in closed form (``zoh_2x2``): this keeps the structural zeros exact
+    and agrees with the Van Loan exponential of the full model (``zoh``, docs/model.md 5.2) to
+    round-off. It also keeps scipy.linalg out of a run's start-up (and a fault that changes the
+    bulk modulus re-discretises in microseconds).
     """
     h = cfg.h if h is None else h
     line = modal_line(cfg)
@@ -84,7 +119,7 @@ def discretise(cfg: PlantConfig, h: float | None = None) -> DiscreteLine:
     Gamma = np.zeros_like(line.Bp)
     for i in range(n):
         idx = np.array([i, n + i])
-        Phi_i, Gamma_i = zoh(line.Ap[np.ix_(idx, idx)], line.Bp[idx], h)
+        Phi_i, Gamma_i = zoh_2x2(line.Ap[np.ix_(idx, idx)], line.Bp[idx], h)
         Phi[np.ix_(idx, idx)] = Phi_i
         Gamma[idx] = Gamma_i
     c = line.Cp[0]

@@ -5,7 +5,7 @@ import pytest
 
 from plant_emulator.config import PlantConfig
 from plant_emulator.pipeline import (discretise, eq6_tf, exact_two_port, first_resonance, modal_line,
-                                     state_space_tf, zoh)
+                                     state_space_tf, zoh, zoh_2x2)
 
 PRESETS = ("sr", "lr", "sf", "lf")
 
@@ -90,7 +90,28 @@ def test_first_resonance_is_quarter_wave(name):
     assert w_peak == pytest.approx(np.pi * cfg.c0 / (2 * cfg.l), rel=0.02)
 
 
-@pytest.mark.parametrize("name", ("sr", "lf"))
+@pytest.mark.parametrize("damping", ("under", "critical", "over"))
+def test_the_closed_form_2x2_zoh_is_the_van_loan_exponential(damping):
+    rng = np.random.default_rng(["under", "critical", "over"].index(damping))
+    for _ in range(200):
+        w = 10.0 ** rng.uniform(0, 4)  # rad/s
+        zeta = {"under": rng.uniform(0.0, 0.99), "critical": 1.0, "over": rng.uniform(1.01, 20.0)}[damping]
+        balanced = np.array([[0.0, -w], [w, -2.0 * zeta * w]])
+        d = np.diag([1.0, 10.0 ** rng.uniform(-3, 3)])  # the units' scale, as a mode's pressure and flow
+        A = d @ balanced @ np.linalg.inv(d)
+        B = d @ rng.normal(size=(2, 2))
+        h = 10.0 ** rng.uniform(-6, -2)
+        Phi, Gamma = zoh_2x2(A, B, h)
+        Phi_ref, Gamma_ref = zoh(A, B, h)
+        # compared in the balanced scaling, on the state's own scale (Phi's is the identity's):
+        # expm is exact to round-off there
+        back = np.linalg.inv(d)
+        np.testing.assert_allclose(back @ Phi @ d, back @ Phi_ref @ d, rtol=1e-11, atol=1e-13)
+        scale = np.abs(back @ Gamma_ref).max()
+        np.testing.assert_allclose(back @ Gamma, back @ Gamma_ref, rtol=1e-10, atol=1e-12 * scale)
+
+
+@pytest.mark.parametrize("name", PRESETS)
 def test_blockwise_zoh_equals_full_van_loan(name):
     cfg = PlantConfig.from_preset(name)
     line = modal_line(cfg)
