@@ -97,8 +97,24 @@ def test_the_lean_import_leaves_asammdf_out_of_python_can_and_available_afterwar
     assert seen == {"loaded": False, "refused": True, "later": "asammdf"}
 
 
-def test_a_cli_run_writes_its_mf4_without_loading_asammdf(tmp_path):
-    """... through the one child it started before importing its commands (bench.prestart)."""
+def test_the_lean_import_loads_numbas_target_without_scipy_which_stays_available_to_numbas_linalg():
+    seen = _in_a_fresh_process(
+        "import json, sys\n"
+        "from bench.lean_import import load_numba_target_without_scipy\n"
+        "load_numba_target_without_scipy()\n"
+        "import numba.np.arraymath, numpy as np\n"
+        "from numba import njit\n"
+        "loaded = 'scipy' in sys.modules\n"
+        "solve = njit(lambda a, b: np.linalg.solve(a, b))\n"
+        "x = solve(np.array([[2.0, 0.0], [0.0, 4.0]]), np.array([1.0, 1.0]))\n"
+        "print(json.dumps({'loaded': loaded, 'blas': numba.np.arraymath._HAVE_BLAS, 'x': x.tolist(),\n"
+        "                  'later': 'scipy.linalg' in sys.modules}))\n")
+    assert seen == {"loaded": False, "blas": False, "x": [0.5, 0.25], "later": True}
+
+
+def test_a_cli_run_writes_its_mf4_without_loading_asammdf_or_scipy(tmp_path):
+    """... through the one child it started before importing its commands (bench.prestart); its nodes'
+    kernels run without scipy (bench.lean_import)."""
     seen = _in_a_fresh_process(
         "import json, sys\n"
         f"sys.argv = ['clutch-bench', 'run', 'demo', '--no-dashboard', '--logs', {str(tmp_path)!r}]\n"
@@ -107,8 +123,9 @@ def test_a_cli_run_writes_its_mf4_without_loading_asammdf(tmp_path):
         "prestart.spawn = lambda kind: spawned.append([kind, 'bench.cli' in sys.modules]) or spawn(kind)\n"
         "from bench.entry import main\n"
         "code = main()\n"
-        "print(json.dumps({'code': code, 'asammdf': 'asammdf' in sys.modules, 'spawned': spawned}))\n")
-    assert seen == {"code": 0, "asammdf": False, "spawned": [["mf4", False], ["plots", False]]}
+        "print(json.dumps({'code': code, 'asammdf': 'asammdf' in sys.modules, 'scipy': 'scipy' in sys.modules,\n"
+        "                  'spawned': spawned}))\n")
+    assert seen == {"code": 0, "asammdf": False, "scipy": False, "spawned": [["mf4", False], ["plots", False]]}
     (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
     content = _content(run / "bus.mf4")
     assert content["attachments"] == 1 and len(content["t"]) > 10000
