@@ -31,9 +31,9 @@ _BLAS_LIMIT = None
 
 
 def one_blas_thread() -> None:
-    """Keep BLAS (OpenBLAS under scipy's expm) to one thread in this process.
+    """Keep BLAS (numpy's OpenBLAS, under the line's discretisation) to one thread in this process.
 
-    A point's own matrices are tiny (the line's 2x2 and 3x3 exponentials): BLAS threads only spin,
+    A point's own matrices are tiny (each mode's 2x2 block): BLAS threads only spin,
     and in forked workers or beside other busy processes they made each point 5-20x slower.
     The parallelism of a sweep is its points.
     """
