@@ -15,6 +15,10 @@
   a node process needs scipy (the pipeline is discretised in closed form). So the commands that run
   nodes load that module up front with scipy refused; scipy stays importable afterwards, and
   numba's ``np.linalg`` functions import it when they are compiled.
+- asammdf imports pandas, which imports pyarrow when it is installed (the ``parquet`` extra):
+  0.06-0.09 s of the MF4 child's start-up (:mod:`bench.mf4_process`), which appends records and
+  saves a file and never makes a pandas object, let alone an Arrow one. The child imports asammdf
+  with pyarrow refused; pandas treats pyarrow as optional.
 """
 
 from __future__ import annotations
@@ -65,6 +69,15 @@ def load_numba_target_without_scipy() -> None:
         return
     with _refused("scipy", "numba's CPU target"):
         import numba.np.arraymath  # noqa: F401
+
+
+def import_asammdf_without_pyarrow() -> None:
+    """Import asammdf with pyarrow refused (a no-op once pandas is loaded); ImportError without asammdf."""
+    if "pandas" in sys.modules:
+        import asammdf  # noqa: F401
+        return
+    with _refused("pyarrow", "pandas"):
+        import asammdf  # noqa: F401
 
 
 def prepare(argv: list[str]) -> None:

@@ -207,8 +207,10 @@ def serve() -> int:
     read from stdin, save when asked (see the module docstring)."""
     source = sys.stdin.buffer
     try:
-        import asammdf  # noqa: F401  (what this child is for: the import, off the run's core, before it is asked)
+        # what this child is for: the import, off the run's core, before it is asked
+        from bench.lean_import import import_asammdf_without_pyarrow
 
+        import_asammdf_without_pyarrow()
         from bench.mf4 import MF4Stream
     except ImportError:
         _reply({"missing": MISSING})

@@ -97,6 +97,18 @@ def test_the_lean_import_leaves_asammdf_out_of_python_can_and_available_afterwar
     assert seen == {"loaded": False, "refused": True, "later": "asammdf"}
 
 
+def test_the_mf4_child_imports_asammdf_without_pyarrow_which_stays_importable():
+    pytest.importorskip("pyarrow")
+    seen = _in_a_fresh_process(
+        "import json, sys\n"
+        "from bench.lean_import import import_asammdf_without_pyarrow\n"
+        "import_asammdf_without_pyarrow()\n"
+        "loaded = 'pyarrow' in sys.modules\n"
+        "import pyarrow\n"
+        "print(json.dumps({'asammdf': 'asammdf' in sys.modules, 'loaded': loaded, 'later': pyarrow.__name__}))\n")
+    assert seen == {"asammdf": True, "loaded": False, "later": "pyarrow"}
+
+
 def test_the_lean_import_loads_numbas_target_without_scipy_which_stays_available_to_numbas_linalg():
     seen = _in_a_fresh_process(
         "import json, sys\n"
