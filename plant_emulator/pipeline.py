@@ -7,9 +7,8 @@ generalised to n modes: d = 1 - S_n, Rc = Rl*(1 - T_n).
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -109,8 +108,7 @@ def discretise(cfg: PlantConfig, h: float | None = None) -> DiscreteLine:
     Ap couples pi_i only with eta_i, so Phi and Gamma are block diagonal. Each mode's 2x2 block
     is discretised on its own, in closed form (``zoh_2x2``): this keeps the structural zeros exact
     and agrees with the Van Loan exponential of the full model (``zoh``, docs/model.md 5.2) to
-    round-off. It also keeps scipy.linalg out of a run's start-up (and a fault that changes the
-    bulk modulus re-discretises in microseconds).
+    round-off. It also keeps scipy.linalg out of a run's start-up.
     """
     h = cfg.h if h is None else h
     line = modal_line(cfg)
