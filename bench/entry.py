@@ -58,3 +58,7 @@ def console() -> None:
         except (OSError, ValueError):  # a closed pipe: nothing more can reach it
             pass
     os._exit(code)
+
+
+if __name__ == "__main__":  # ``python -m bench.entry``: the console script's way, for the node processes a run starts
+    console()

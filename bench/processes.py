@@ -63,7 +63,8 @@ class NodeProcess:
             self._log = open(log_path, "w")
         except OSError as exc:
             raise OutputError(f"{log_path}: cannot write the node's log: {exc.strerror or exc}") from exc
-        cmd = [sys.executable, "-m", "bench.cli", role, *argv, "--bench-pid", str(os.getpid())]
+        # the console script's entry, not bench.cli: the node loads neither asammdf nor scipy (bench.lean_import)
+        cmd = [sys.executable, "-m", "bench.entry", role, *argv, "--bench-pid", str(os.getpid())]
         try:
             self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self._log, text=True,
                                          stdin=subprocess.DEVNULL)

@@ -77,3 +77,21 @@ def test_a_node_process_that_exits_before_ready_is_named_with_its_log(tmp_path):
         proc.stop(grace_s=0)
     text = str(info.value)
     assert "PLANT did not start" in text and "exited with status 2" in text and "--scenario-json" in text
+
+
+def test_a_node_process_starts_the_console_scripts_way_without_asammdf_or_scipy(tmp_path, monkeypatch):
+    """Python's import profile (on the node's stderr, its log) lists what the node process loaded."""
+    monkeypatch.setenv("PYTHONPROFILEIMPORTTIME", "1")
+    proc = NodeProcess("plant", ["--scenario-json", str(tmp_path / "missing.json"), "--interface", "socketcan",
+                                 "--channel", "vcan0"], tmp_path / "plant.log", stall_timeout_s=60)
+    try:
+        with pytest.raises(NodeStartError, match="exited with status 2"):
+            proc.wait_ready(600, None)
+    finally:
+        proc.stop(grace_s=0)
+    imported = {line.rsplit("|", 1)[-1].strip() for line in (tmp_path / "plant.log").read_text().splitlines()
+                if line.startswith("import time:")}
+    assert {"can", "numba.np.arraymath", "bench.cli"} <= imported  # the node's whole start-up, lean
+    # a refused import is profiled too, as the names it asked for: a package that loaded lists the
+    # submodules its own __init__ imports (asammdf.blocks, scipy._lib, pandas)
+    assert not {name for name in imported if name.startswith(("asammdf.", "scipy._lib", "pandas"))}
