@@ -78,9 +78,14 @@ def zoh_2x2(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndar
     expm(A h) = c I + s (A - mu I): c = e^(mu h) cos(w h), s = e^(mu h) sin(w h)/w with w = sqrt(q)
     for a complex pair; the cosh and sinh of sqrt(-q) h (as half sums and differences of the two
     exponentials) for a real pair; c = e^(mu h), s = h e^(mu h) for a double one. Gamma is
-    A^-1 (Phi - I) B, with Phi - I formed from expm1 (and cos - 1 = -2 sin^2) so that a short step
-    loses no digits to the subtraction. A must be invertible: a pipeline mode's block is (its
-    determinant is 4 kappa^2 / (Cl Il) > 0).
+    A^-1 (Phi - I) B, with Phi - I formed from expm1 (and cos - 1 = -2 sin^2), not by subtracting
+    I. A must be invertible: a pipeline mode's block is (its determinant is 4 kappa^2 / (Cl Il) > 0).
+
+    Accuracy: round-off, relative to each matrix's largest entry, for the pipeline's modes and far
+    beyond (tests/plant/test_pipeline.py). Entry by entry, Gamma's small second-order terms lose
+    digits through A^-1 at very short steps (about 1e-12 relative at w h = 1e-6) and in strongly
+    over-damped blocks (about 1e-10 at a damping ratio of 1000); a mode's damping ratio is 0.1
+    or less in the presets, and w h is above 1e-3.
     """
     mu = 0.5 * (A[0, 0] + A[1, 1])
     q = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0] - mu * mu

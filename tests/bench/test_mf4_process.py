@@ -172,13 +172,18 @@ def test_the_helpers_run_below_the_run_s_priority():
     from bench import prestart
 
     assert prestart.HELPER_NICENESS > 0
+    expected = min(19, os.getpriority(os.PRIO_PROCESS, 0) + prestart.HELPER_NICENESS)  # the kernel's cap
     for kind in (prestart.MF4, prestart.PLOTS):
         child = prestart.spawn(kind)
         try:
-            assert os.getpriority(os.PRIO_PROCESS, child.pid) == (
-                os.getpriority(os.PRIO_PROCESS, 0) + prestart.HELPER_NICENESS), kind
+            assert os.getpriority(os.PRIO_PROCESS, child.pid) == expected, kind
         finally:
-            child.communicate(timeout=120)  # its stdin's end: nobody takes it, it ends writing nothing
+            try:
+                child.communicate(timeout=120)  # its stdin's end: nobody takes it, it ends writing nothing
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.communicate()
+                raise
         assert child.returncode == 0, kind
 
 

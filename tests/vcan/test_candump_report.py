@@ -65,7 +65,7 @@ def captured_run(tmp_path_factory, vcan_channel) -> tuple[Path, Path, Path]:
                                        "socketcan", "--channel", vcan_channel),
                                   capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=900)
             runs = sorted((tmp / "logs").glob("*/metrics.json"))
-            if runs:
+            if runs and proc.returncode == 0:  # else the assertion below says what the run printed
                 _wait_for_lines(capture, len(read_run_log(runs[0].parent).frames), limit_s=60.0)
         finally:
             candump.send_signal(signal.SIGINT)
