@@ -51,6 +51,13 @@ def console() -> None:
     elif not isinstance(code, int):
         print(code, file=sys.stderr)
         code = 1
+    exit_without_teardown(code)
+
+
+def exit_without_teardown(code: int) -> None:
+    """End this process with ``code`` once everything it wrote is closed: the exit handlers run and
+    the standard streams are flushed, and the interpreter's teardown is skipped (the console script,
+    and the helper processes whose end a run waits for: :mod:`bench.mf4_process`, :mod:`bench.plot_worker`)."""
     atexit._run_exitfuncs()  # logging's shutdown, temporary folders, multiprocessing's own
     for stream in (sys.stdout, sys.stderr):
         try:

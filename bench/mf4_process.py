@@ -37,7 +37,6 @@ if __name__ == "__main__":  # the child ignores Ctrl-C from its first import on:
 
 import json
 import logging
-import os
 import queue
 import select
 import struct
@@ -260,10 +259,9 @@ def _say(line: str) -> None:
 
 
 if __name__ == "__main__":
-    code = serve()
-    sys.stdout.flush()
-    sys.stderr.flush()
+    from bench.entry import exit_without_teardown
+
     # Everything is written and closed (the answer, the file, asammdf's temporary file): the
     # interpreter's teardown, 0.1-0.4 s of freeing pandas' and asammdf's modules one by one, is
     # skipped. The run waits for this process to end (its pipes' end of file), not for its answer alone.
-    os._exit(code)
+    exit_without_teardown(serve())

@@ -175,9 +175,9 @@ def _peak_mb() -> float | None:
 
 
 if __name__ == "__main__":
+    from bench.entry import exit_without_teardown
+
     serve()
-    sys.stdout.flush()
-    sys.stderr.flush()
     # The plots are written and the answer sent: the interpreter's teardown (0.1-0.3 s with
     # matplotlib loaded), which the run would wait for (it reads this process's pipes to their end), is skipped.
-    os._exit(0)
+    exit_without_teardown(0)
