@@ -26,6 +26,8 @@ from __future__ import annotations
 import sys
 from contextlib import contextmanager
 
+from bench.prestart import HELP_OPTIONS, command_of
+
 #: the commands that read or write MDF through python-can's own classes
 NEEDS_PYTHON_CAN_MDF = frozenset({"report", "export"})
 #: the commands whose process runs nodes, and with them numba's kernels
@@ -72,10 +74,8 @@ def load_numba_target_without_scipy() -> None:
 
 
 def import_asammdf_without_pyarrow() -> None:
-    """Import asammdf with pyarrow refused (a no-op once pandas is loaded); ImportError without asammdf."""
-    if "pandas" in sys.modules:
-        import asammdf  # noqa: F401
-        return
+    """Import asammdf with pyarrow refused (where pandas is loaded already, it has decided); ImportError
+    without asammdf."""
     with _refused("pyarrow", "pandas"):
         import asammdf  # noqa: F401
 
@@ -83,8 +83,8 @@ def import_asammdf_without_pyarrow() -> None:
 def prepare(argv: list[str]) -> None:
     """What the CLI does first: python-can without MDF unless the command line's subcommand needs it,
     and for a command that runs nodes, numba's CPU target without scipy."""
-    command = next((word for word in argv if not word.startswith("-")), None)  # as bench.cli finds it
+    command = command_of(argv)
     if command not in NEEDS_PYTHON_CAN_MDF:
         import_can_without_mdf()
-    if command in RUNS_KERNELS and not {"-h", "--help"} & set(argv):
+    if command in RUNS_KERNELS and not HELP_OPTIONS.intersection(argv):
         load_numba_target_without_scipy()

@@ -28,7 +28,7 @@ MF4, PLOTS = "mf4", "plots"
 HELPERS = {MF4: ("bench.mf4_process", False), PLOTS: ("bench.plot_worker", True)}
 #: the commands whose runs use the helpers (bench.commands.run_cmd: mf4_process=True, a plot worker in lockstep)
 COMMANDS = frozenset({"run"})
-_HELP = frozenset({"-h", "--help"})
+HELP_OPTIONS = frozenset({"-h", "--help"})
 #: how much lower the helpers' priority is than the run's (nice). The run's own process is what the
 #: command waits for: its imports, set-up and loop on one core, the helpers' imports (as long again)
 #: beside it. At the same priority the three share the two cores and the run gets about two thirds
@@ -39,11 +39,15 @@ HELPER_NICENESS = 10
 _waiting: dict[str, subprocess.Popen] = {}  #: the helpers started here, until a run takes them
 
 
+def command_of(argv: list[str]) -> str | None:
+    """The subcommand of a command line as bench.cli finds it (its global options take no value), before argparse."""
+    return next((word for word in argv if not word.startswith("-")), None)
+
+
 def for_command_line(argv: list[str]) -> None:
     """Start the helpers when the command line runs a scenario (not for ``--help``; no plot worker
     for ``--clock realtime``)."""
-    command = next((word for word in argv if not word.startswith("-")), None)  # as bench.cli finds it
-    if command not in COMMANDS or _HELP.intersection(argv):
+    if command_of(argv) not in COMMANDS or HELP_OPTIONS.intersection(argv):
         return
     start(MF4)
     if not _realtime(argv):
